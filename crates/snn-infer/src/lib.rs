@@ -1,0 +1,22 @@
+//! Everything that runs onboard the flapping-wing robot, `no_std`, `f32`, no allocation.
+//!
+//! The baseline flight stack that flew the real robot lives here so that one implementation
+//! serves offline replay (in `datagen`) and firmware (as the fallback controller):
+//!
+//! IMU (body axes) → [`mounting`] → [`madgwick`] (flight-controller frame) → Euler angles in
+//! body labels → [`rls`] (slow mean of the undulating attitude) → [`pid`] per channel →
+//! [`cpg`] stroke angles → [`pwm`] servo pulse widths. [`stack::BaselineStack`] wires them
+//! together with the onboard timing; [`gyro_bias`] estimates the start-up gyro bias that the
+//! firmware subtracts before any of it runs.
+#![no_std]
+#![forbid(unsafe_code)]
+
+pub mod angle;
+pub mod cpg;
+pub mod gyro_bias;
+pub mod madgwick;
+pub mod mounting;
+pub mod pid;
+pub mod pwm;
+pub mod rls;
+pub mod stack;

@@ -1,0 +1,1 @@
+//! Training lands with the snn-train issue; this crate only reserves its place in the workspace.
