@@ -161,7 +161,7 @@ mod tests {
         let config = MadgwickConfig { beta: 0.1 };
         let mut filter = config.init(IDENTITY, 0.01);
         filter.update([0.01, -0.02, 0.03], tilted_20_deg()).unwrap();
-        let expected = [
+        let expected: [f64; 4] = [
             0.9999995825,
             4.9999979125e-5,
             8.9999962425e-4,
