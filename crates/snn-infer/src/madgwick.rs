@@ -169,7 +169,7 @@ mod tests {
         ];
         for (got, want) in filter.quaternion().iter().zip(expected) {
             assert!(
-                (got - want).abs() < 1e-7 * want.abs().max(1e-3),
+                (f64::from(*got) - want).abs() < 1e-7 * want.abs().max(1e-3),
                 "{got} vs {want}"
             );
         }
