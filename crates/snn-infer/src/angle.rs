@@ -8,28 +8,16 @@ pub const DEG_PER_RAD: f32 = 180.0 / PI;
 /// Wraps an angle in degrees to `[-180, 180)`.
 pub fn wrap_deg(angle_deg: f32) -> f32 {
     let wrapped = libm::fmodf(angle_deg + 180.0, 360.0);
-    let wrapped = if wrapped < 0.0 {
-        wrapped + 360.0
-    } else {
-        wrapped
-    };
+    let wrapped = if wrapped < 0.0 { wrapped + 360.0 } else { wrapped };
     // fmodf can return exactly 360.0 after the correction for tiny negative inputs.
-    if wrapped >= 360.0 {
-        -180.0
-    } else {
-        wrapped - 180.0
-    }
+    if wrapped >= 360.0 { -180.0 } else { wrapped - 180.0 }
 }
 
 /// Wraps an angle in radians to `[0, 2π)`.
 pub fn wrap_phase_rad(phase_rad: f32) -> f32 {
     let two_pi = 2.0 * PI;
     let wrapped = libm::fmodf(phase_rad, two_pi);
-    let wrapped = if wrapped < 0.0 {
-        wrapped + two_pi
-    } else {
-        wrapped
-    };
+    let wrapped = if wrapped < 0.0 { wrapped + two_pi } else { wrapped };
     if wrapped >= two_pi { 0.0 } else { wrapped }
 }
 

@@ -104,41 +104,23 @@ mod tests {
     use super::*;
 
     fn config() -> CpgConfig {
-        CpgConfig {
-            amplitude_deg: 64.4,
-            frequency_hz: 3.25,
-            initial_phase_rad: 0.0,
-        }
+        CpgConfig { amplitude_deg: 64.4, frequency_hz: 3.25, initial_phase_rad: 0.0 }
     }
 
     #[test]
     fn pitch_and_yaw_modes() {
         let mut cpg = config().init(0.01);
         cpg.set_state(PI / 2.0, 64.4);
-        let pitch = cpg
-            .strokes(Offsets {
-                pitch_deg: 5.0,
-                yaw_deg: 0.0,
-            })
-            .unwrap();
+        let pitch = cpg.strokes(Offsets { pitch_deg: 5.0, yaw_deg: 0.0 }).unwrap();
         assert_eq!((pitch.left_deg, pitch.right_deg), (69.4, 69.4));
-        let yaw = cpg
-            .strokes(Offsets {
-                pitch_deg: 0.0,
-                yaw_deg: 3.0,
-            })
-            .unwrap();
+        let yaw = cpg.strokes(Offsets { pitch_deg: 0.0, yaw_deg: 3.0 }).unwrap();
         assert_eq!((yaw.left_deg, yaw.right_deg), (67.4, 61.4));
     }
 
     #[test]
     fn one_period_returns_to_the_start() {
         // 3.25 Hz at 100 Hz: 400 steps are exactly 13 wingbeats.
-        let mut cpg = CpgConfig {
-            initial_phase_rad: 0.3,
-            ..config()
-        }
-        .init(0.01);
+        let mut cpg = CpgConfig { initial_phase_rad: 0.3, ..config() }.init(0.01);
         let first = cpg.step(Offsets::default()).unwrap();
         cpg.advance(399);
         let again = cpg.step(Offsets::default()).unwrap();
@@ -146,30 +128,14 @@ mod tests {
         // Over a period the mean stroke is the offset.
         let mut sum = 0.0;
         for _ in 0..400 {
-            sum += cpg
-                .step(Offsets {
-                    pitch_deg: 2.0,
-                    yaw_deg: 0.0,
-                })
-                .unwrap()
-                .left_deg;
+            sum += cpg.step(Offsets { pitch_deg: 2.0, yaw_deg: 0.0 }).unwrap().left_deg;
         }
         assert!((sum / 400.0 - 2.0).abs() < 1e-3);
     }
 
     #[test]
     fn parked_wings_give_no_strokes() {
-        let mut cpg = CpgConfig {
-            amplitude_deg: 0.0,
-            ..config()
-        }
-        .init(0.01);
-        assert_eq!(
-            cpg.step(Offsets {
-                pitch_deg: 4.0,
-                yaw_deg: 0.0
-            }),
-            None
-        );
+        let mut cpg = CpgConfig { amplitude_deg: 0.0, ..config() }.init(0.01);
+        assert_eq!(cpg.step(Offsets { pitch_deg: 4.0, yaw_deg: 0.0 }), None);
     }
 }

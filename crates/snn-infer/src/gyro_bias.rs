@@ -17,12 +17,7 @@ pub struct GyroBiasConfig {
 
 impl GyroBiasConfig {
     pub fn init(&self) -> GyroBias {
-        GyroBias {
-            config: *self,
-            sum_dps: [0.0; 3],
-            count: 0,
-            bias_dps: None,
-        }
+        GyroBias { config: *self, sum_dps: [0.0; 3], count: 0, bias_dps: None }
     }
 }
 
@@ -40,11 +35,7 @@ impl GyroBias {
     /// minus the bias. Non-finite readings are not counted.
     pub fn correct(&mut self, gyro_dps: [f32; 3]) -> Option<[f32; 3]> {
         if let Some(bias) = self.bias_dps {
-            return Some([
-                gyro_dps[0] - bias[0],
-                gyro_dps[1] - bias[1],
-                gyro_dps[2] - bias[2],
-            ]);
+            return Some([gyro_dps[0] - bias[0], gyro_dps[1] - bias[1], gyro_dps[2] - bias[2]]);
         }
         if !gyro_dps.iter().all(|v| v.is_finite()) {
             return None;
@@ -77,30 +68,20 @@ mod tests {
 
     #[test]
     fn averages_stationary_samples_then_subtracts() {
-        let mut bias = GyroBiasConfig {
-            startup_samples: 4,
-            max_rate_dps: 5.0,
-        }
-        .init();
+        let mut bias = GyroBiasConfig { startup_samples: 4, max_rate_dps: 5.0 }.init();
         for reading in [[1.0, -2.0, 0.5], [1.2, -1.8, 0.5], [0.8, -2.2, 0.5]] {
             assert_eq!(bias.correct(reading), None);
         }
         assert_eq!(bias.correct([1.0, -2.0, 0.5]), None);
         let b = bias.bias_dps().unwrap();
-        assert!(
-            (b[0] - 1.0).abs() < 1e-6 && (b[1] + 2.0).abs() < 1e-6 && (b[2] - 0.5).abs() < 1e-6
-        );
+        assert!((b[0] - 1.0).abs() < 1e-6 && (b[1] + 2.0).abs() < 1e-6 && (b[2] - 0.5).abs() < 1e-6);
         let corrected = bias.correct([11.0, 8.0, 0.5]).unwrap();
         assert!((corrected[0] - 10.0).abs() < 1e-5 && (corrected[1] - 10.0).abs() < 1e-5);
     }
 
     #[test]
     fn motion_restarts_the_average() {
-        let mut bias = GyroBiasConfig {
-            startup_samples: 2,
-            max_rate_dps: 5.0,
-        }
-        .init();
+        let mut bias = GyroBiasConfig { startup_samples: 2, max_rate_dps: 5.0 }.init();
         bias.correct([100.0, 0.0, 0.0]);
         bias.correct([3.0, 0.0, 0.0]);
         bias.correct([50.0, 0.0, 0.0]); // moved: start over

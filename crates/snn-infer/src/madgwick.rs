@@ -24,11 +24,7 @@ impl MadgwickConfig {
     /// Builds the filter, starting from `attitude`; it integrates over a fixed step of
     /// `sample_period_s`.
     pub fn init(&self, attitude: Quaternion, sample_period_s: f32) -> Madgwick {
-        Madgwick {
-            q: attitude,
-            beta: self.beta,
-            sample_period_s,
-        }
+        Madgwick { q: attitude, beta: self.beta, sample_period_s }
     }
 }
 
@@ -137,12 +133,7 @@ pub fn quaternion_from_euler_deg(euler_deg: [f32; 3]) -> Quaternion {
     let (sr, cr) = (libm::sinf(roll), libm::cosf(roll));
     let (sp, cp) = (libm::sinf(pitch), libm::cosf(pitch));
     let (sy, cy) = (libm::sinf(yaw), libm::cosf(yaw));
-    [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
+    [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 }
 
 #[cfg(test)]
@@ -161,17 +152,9 @@ mod tests {
         let config = MadgwickConfig { beta: 0.1 };
         let mut filter = config.init(IDENTITY, 0.01);
         filter.update([0.01, -0.02, 0.03], tilted_20_deg()).unwrap();
-        let expected: [f64; 4] = [
-            0.9999995825,
-            4.9999979125e-5,
-            8.9999962425e-4,
-            1.4999993738e-4,
-        ];
+        let expected: [f64; 4] = [0.9999995825, 4.9999979125e-5, 8.9999962425e-4, 1.4999993738e-4];
         for (got, want) in filter.quaternion().iter().zip(expected) {
-            assert!(
-                (f64::from(*got) - want).abs() < 1e-7 * want.abs().max(1e-3),
-                "{got} vs {want}"
-            );
+            assert!((f64::from(*got) - want).abs() < 1e-7 * want.abs().max(1e-3), "{got} vs {want}");
         }
     }
 
@@ -203,14 +186,8 @@ mod tests {
         let config = MadgwickConfig { beta: 0.8 };
         let mut filter = config.init(quaternion_from_euler_deg([5.0, 10.0, 15.0]), 0.01);
         let before = filter.quaternion();
-        assert_eq!(
-            filter.update([f32::NAN, 0.0, 0.0], [0.0, 0.0, 1.0]),
-            Err(SampleRejected::NonFinite)
-        );
-        assert_eq!(
-            filter.update([0.0, 0.0, 0.0], [0.0, f32::INFINITY, 1.0]),
-            Err(SampleRejected::NonFinite)
-        );
+        assert_eq!(filter.update([f32::NAN, 0.0, 0.0], [0.0, 0.0, 1.0]), Err(SampleRejected::NonFinite));
+        assert_eq!(filter.update([0.0, 0.0, 0.0], [0.0, f32::INFINITY, 1.0]), Err(SampleRejected::NonFinite));
         assert_eq!(filter.quaternion(), before);
     }
 
@@ -220,9 +197,7 @@ mod tests {
         let mut filter = config.init(IDENTITY, 0.01);
         // 90°/s about z for one second: yaw +90°.
         for _ in 0..100 {
-            filter
-                .update([0.0, 0.0, core::f32::consts::FRAC_PI_2], [0.0; 3])
-                .unwrap();
+            filter.update([0.0, 0.0, core::f32::consts::FRAC_PI_2], [0.0; 3]).unwrap();
         }
         assert!((filter.euler_deg()[2] - 90.0).abs() < 0.01);
     }

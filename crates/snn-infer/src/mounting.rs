@@ -64,11 +64,10 @@ impl<'de> serde::Deserialize<'de> for SignedAxis {
         impl serde::de::Visitor<'_> for Visitor {
             type Value = SignedAxis;
             fn expecting(&self, f: &mut core::fmt::Formatter) -> core::fmt::Result {
-                InvalidAxis.fmt(f)
+                core::fmt::Display::fmt(&InvalidAxis, f)
             }
             fn visit_str<E: serde::de::Error>(self, text: &str) -> Result<SignedAxis, E> {
-                SignedAxis::try_from(text)
-                    .map_err(|_| E::invalid_value(serde::de::Unexpected::Str(text), &self))
+                SignedAxis::try_from(text).map_err(|_| E::invalid_value(serde::de::Unexpected::Str(text), &self))
             }
         }
         deserializer.deserialize_str(Visitor)
@@ -101,9 +100,7 @@ pub enum InvalidMounting {
 impl core::fmt::Display for InvalidMounting {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(match self {
-            InvalidMounting::NotAPermutation => {
-                "each flight-controller axis must appear exactly once"
-            }
+            InvalidMounting::NotAPermutation => "each flight-controller axis must appear exactly once",
             InvalidMounting::Mirrored => "the axes describe a mirror image, not a rotation",
         })
     }
@@ -113,10 +110,7 @@ impl core::fmt::Display for InvalidMounting {
 /// `body_from_fc[i]` of the FC vector (AirPulse: `["-y", "+x", "+z"]`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "serde", derive(serde::Deserialize, serde::Serialize))]
-#[cfg_attr(
-    feature = "serde",
-    serde(try_from = "[SignedAxis; 3]", into = "[SignedAxis; 3]")
-)]
+#[cfg_attr(feature = "serde", serde(try_from = "[SignedAxis; 3]", into = "[SignedAxis; 3]"))]
 pub struct Mounting {
     body_from_fc: [SignedAxis; 3],
 }
@@ -125,18 +119,9 @@ impl Mounting {
     /// Body and FC frames coincide.
     pub const IDENTITY: Mounting = Mounting {
         body_from_fc: [
-            SignedAxis {
-                axis: Axis::X,
-                negated: false,
-            },
-            SignedAxis {
-                axis: Axis::Y,
-                negated: false,
-            },
-            SignedAxis {
-                axis: Axis::Z,
-                negated: false,
-            },
+            SignedAxis { axis: Axis::X, negated: false },
+            SignedAxis { axis: Axis::Y, negated: false },
+            SignedAxis { axis: Axis::Z, negated: false },
         ],
     };
 
@@ -221,18 +206,9 @@ mod tests {
 
     #[test]
     fn refuses_non_rotations() {
-        assert_eq!(
-            Mounting::new(axes(["+x", "+x", "+z"])),
-            Err(InvalidMounting::NotAPermutation)
-        );
-        assert_eq!(
-            Mounting::new(axes(["+y", "+x", "+z"])),
-            Err(InvalidMounting::Mirrored)
-        );
-        assert_eq!(
-            Mounting::new(axes(["-x", "+y", "+z"])),
-            Err(InvalidMounting::Mirrored)
-        );
+        assert_eq!(Mounting::new(axes(["+x", "+x", "+z"])), Err(InvalidMounting::NotAPermutation));
+        assert_eq!(Mounting::new(axes(["+y", "+x", "+z"])), Err(InvalidMounting::Mirrored));
+        assert_eq!(Mounting::new(axes(["-x", "+y", "+z"])), Err(InvalidMounting::Mirrored));
         assert!(Mounting::new(axes(["-x", "-y", "+z"])).is_ok());
         assert!(SignedAxis::try_from("+w").is_err());
         assert!(SignedAxis::try_from("x+").is_err());

@@ -40,13 +40,7 @@ pub struct PidConfig {
 impl PidConfig {
     /// Builds the controller for a fixed step of `sample_period_s`.
     pub fn init(&self, sample_period_s: f32) -> Pid {
-        Pid {
-            config: *self,
-            sample_period_s,
-            integral: 0.0,
-            previous: None,
-            command: 0.0,
-        }
+        Pid { config: *self, sample_period_s, integral: 0.0, previous: None, command: 0.0 }
     }
 }
 
@@ -70,13 +64,8 @@ impl Pid {
             return self.command;
         }
         let raw_error = reference - measurement;
-        let error = if c.wrap_error {
-            wrap_deg(raw_error)
-        } else {
-            raw_error
-        };
-        self.integral = (self.integral + error * self.sample_period_s)
-            .clamp(-c.integral_limit, c.integral_limit);
+        let error = if c.wrap_error { wrap_deg(raw_error) } else { raw_error };
+        self.integral = (self.integral + error * self.sample_period_s).clamp(-c.integral_limit, c.integral_limit);
         let derivative = match (self.previous, c.derivative) {
             (None, _) => 0.0,
             (Some((previous_error, _)), DerivativeForm::OnError) => {
@@ -139,12 +128,7 @@ mod tests {
 
     #[test]
     fn integral_is_clamped_and_recovers_at_once() {
-        let mut pid = PidConfig {
-            kp: 0.0,
-            kd: 0.0,
-            ..pitch()
-        }
-        .init(0.01);
+        let mut pid = PidConfig { kp: 0.0, kd: 0.0, ..pitch() }.init(0.01);
         for _ in 0..10_000 {
             pid.update(20.0, 0.0);
         }
@@ -179,11 +163,7 @@ mod tests {
     #[test]
     fn derivative_on_measurement_has_no_reference_kick() {
         let mut on_error = pitch().init(0.01);
-        let mut on_measurement = PidConfig {
-            derivative: DerivativeForm::OnMeasurement,
-            ..pitch()
-        }
-        .init(0.01);
+        let mut on_measurement = PidConfig { derivative: DerivativeForm::OnMeasurement, ..pitch() }.init(0.01);
         on_error.update(0.0, 0.0);
         on_measurement.update(0.0, 0.0);
         // Reference step of 1°: the kick is Kd·1/0.01 = 5° on the error form only.

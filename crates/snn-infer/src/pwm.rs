@@ -89,18 +89,10 @@ mod tests {
         assert_eq!(left().pulse_us(Some(10.0)), 1543.0);
         // −10.0 + 3.2 = −6.8 → −7 → 1323.
         assert_eq!(left().pulse_us(Some(-10.0)), 1323.0);
-        let right = ServoConfig {
-            center_us: 1600.0,
-            us_per_deg: -11.0,
-            trim_deg: -2.8,
-            ..left()
-        };
+        let right = ServoConfig { center_us: 1600.0, us_per_deg: -11.0, trim_deg: -2.8, ..left() };
         // 10 − 2.8 = 7.2 → 7 → 1600 − 77.
         assert_eq!(right.pulse_us(Some(10.0)), 1523.0);
-        let continuous = ServoConfig {
-            stroke_step_deg: 0.0,
-            ..left()
-        };
+        let continuous = ServoConfig { stroke_step_deg: 0.0, ..left() };
         assert!((continuous.pulse_us(Some(10.0)) - 1545.2).abs() < 1e-3);
     }
 
@@ -111,10 +103,7 @@ mod tests {
         assert_eq!(left().pulse_us(None), 1400.0);
         assert_eq!(left().pulse_us(Some(f32::NAN)), 1400.0);
         assert_eq!(left().pulse_us(Some(f32::INFINITY)), 1400.0);
-        let pair = ServoPair {
-            left: left(),
-            right: left(),
-        };
+        let pair = ServoPair { left: left(), right: left() };
         let parked = pair.pulses(None);
         assert_eq!((parked.left_us, parked.right_us), (1400.0, 1400.0));
     }

@@ -40,9 +40,7 @@ impl RlsConfig {
         match self.regressor {
             Regressor::Constant => WingbeatMean::Constant(Rls::new(lambda, p0, initial_mean)),
             Regressor::Wingbeat => WingbeatMean::Wingbeat(Rls::new(lambda, p0, initial_mean)),
-            Regressor::WingbeatTwoHarmonics => {
-                WingbeatMean::TwoHarmonics(Rls::new(lambda, p0, initial_mean))
-            }
+            Regressor::WingbeatTwoHarmonics => WingbeatMean::TwoHarmonics(Rls::new(lambda, p0, initial_mean)),
         }
     }
 }
@@ -64,11 +62,7 @@ impl<const N: usize> Rls<N> {
         for (i, row) in covariance.iter_mut().enumerate() {
             row[i] = p0;
         }
-        Rls {
-            theta,
-            covariance,
-            forgetting,
-        }
+        Rls { theta, covariance, forgetting }
     }
 
     /// Current parameters.
@@ -146,11 +140,7 @@ mod tests {
     }
 
     fn run(regressor: Regressor, steps: usize) -> (f32, f32) {
-        let config = RlsConfig {
-            forgetting: 0.97,
-            regressor,
-            initial_covariance: 1000.0,
-        };
+        let config = RlsConfig { forgetting: 0.97, regressor, initial_covariance: 1000.0 };
         let mut filter = config.init(0.0);
         let mut worst_late_error = 0.0_f32;
         for k in 0..steps {

@@ -49,11 +49,7 @@ impl core::fmt::Display for InvalidConfig {
 }
 
 fn check(ok: bool, key: &'static str, expected: &'static str) -> Result<(), InvalidConfig> {
-    if ok {
-        Ok(())
-    } else {
-        Err(InvalidConfig { key, expected })
-    }
+    if ok { Ok(()) } else { Err(InvalidConfig { key, expected }) }
 }
 
 fn check_pid(pid: &PidConfig, keys: [&'static str; 5]) -> Result<(), InvalidConfig> {
@@ -61,102 +57,38 @@ fn check_pid(pid: &PidConfig, keys: [&'static str; 5]) -> Result<(), InvalidConf
     check(finite_non_negative(pid.kp), keys[0], "finite and ≥ 0")?;
     check(finite_non_negative(pid.ki), keys[1], "finite and ≥ 0")?;
     check(finite_non_negative(pid.kd), keys[2], "finite and ≥ 0")?;
-    check(
-        finite_non_negative(pid.integral_limit),
-        keys[3],
-        "finite and ≥ 0",
-    )?;
-    check(
-        pid.output_limit_deg.is_finite() && pid.output_limit_deg > 0.0,
-        keys[4],
-        "finite and > 0",
-    )
+    check(finite_non_negative(pid.integral_limit), keys[3], "finite and ≥ 0")?;
+    check(pid.output_limit_deg.is_finite() && pid.output_limit_deg > 0.0, keys[4], "finite and > 0")
 }
 
 impl StackConfig {
     /// Checks every value the stack divides by, integrates or clamps with.
     pub fn validate(&self) -> Result<(), InvalidConfig> {
-        check(
-            self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0,
-            "sample_rate_hz",
-            "finite and > 0",
-        )?;
-        check(
-            self.madgwick.beta.is_finite() && self.madgwick.beta >= 0.0,
-            "madgwick.beta",
-            "finite and ≥ 0",
-        )?;
+        check(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0, "sample_rate_hz", "finite and > 0")?;
+        check(self.madgwick.beta.is_finite() && self.madgwick.beta >= 0.0, "madgwick.beta", "finite and ≥ 0")?;
         let lambda = self.rls.forgetting;
         check(lambda > 0.0 && lambda <= 1.0, "rls.forgetting", "in (0, 1]")?;
         let p0 = self.rls.initial_covariance;
-        check(
-            p0.is_finite() && p0 > 0.0,
-            "rls.initial_covariance",
-            "finite and > 0",
-        )?;
+        check(p0.is_finite() && p0 > 0.0, "rls.initial_covariance", "finite and > 0")?;
         check_pid(
             &self.pitch_pid,
-            [
-                "pitch_pid.kp",
-                "pitch_pid.ki",
-                "pitch_pid.kd",
-                "pitch_pid.integral_limit",
-                "pitch_pid.output_limit_deg",
-            ],
+            ["pitch_pid.kp", "pitch_pid.ki", "pitch_pid.kd", "pitch_pid.integral_limit", "pitch_pid.output_limit_deg"],
         )?;
         check_pid(
             &self.yaw_pid,
-            [
-                "yaw_pid.kp",
-                "yaw_pid.ki",
-                "yaw_pid.kd",
-                "yaw_pid.integral_limit",
-                "yaw_pid.output_limit_deg",
-            ],
+            ["yaw_pid.kp", "yaw_pid.ki", "yaw_pid.kd", "yaw_pid.integral_limit", "yaw_pid.output_limit_deg"],
         )?;
         let cpg = &self.cpg;
-        check(
-            cpg.frequency_hz.is_finite() && cpg.frequency_hz > 0.0,
-            "cpg.frequency_hz",
-            "finite and > 0",
-        )?;
-        check(
-            cpg.amplitude_deg.is_finite() && cpg.amplitude_deg >= 0.0,
-            "cpg.amplitude_deg",
-            "finite and ≥ 0",
-        )?;
-        check(
-            cpg.initial_phase_rad.is_finite(),
-            "cpg.initial_phase_rad",
-            "finite",
-        )?;
+        check(cpg.frequency_hz.is_finite() && cpg.frequency_hz > 0.0, "cpg.frequency_hz", "finite and > 0")?;
+        check(cpg.amplitude_deg.is_finite() && cpg.amplitude_deg >= 0.0, "cpg.amplitude_deg", "finite and ≥ 0")?;
+        check(cpg.initial_phase_rad.is_finite(), "cpg.initial_phase_rad", "finite")?;
         for (servo, keys) in [
-            (
-                &self.servos.left,
-                [
-                    "servos.left.min_us",
-                    "servos.left.stroke_step_deg",
-                    "servos.left",
-                ],
-            ),
-            (
-                &self.servos.right,
-                [
-                    "servos.right.min_us",
-                    "servos.right.stroke_step_deg",
-                    "servos.right",
-                ],
-            ),
+            (&self.servos.left, ["servos.left.min_us", "servos.left.stroke_step_deg", "servos.left"]),
+            (&self.servos.right, ["servos.right.min_us", "servos.right.stroke_step_deg", "servos.right"]),
         ] {
-            check(
-                servo.min_us.is_finite() && servo.min_us < servo.max_us,
-                keys[0],
-                "finite and below max_us",
-            )?;
+            check(servo.min_us.is_finite() && servo.min_us < servo.max_us, keys[0], "finite and below max_us")?;
             check(servo.stroke_step_deg >= 0.0, keys[1], "≥ 0")?;
-            let finite = servo.center_us.is_finite()
-                && servo.us_per_deg.is_finite()
-                && servo.trim_deg.is_finite();
+            let finite = servo.center_us.is_finite() && servo.us_per_deg.is_finite() && servo.trim_deg.is_finite();
             check(finite && servo.max_us.is_finite(), keys[2], "all finite")?;
         }
         Ok(())
@@ -171,9 +103,7 @@ impl StackConfig {
     pub fn attitude_estimator(&self, initial_attitude_deg: [f32; 3]) -> AttitudeEstimator {
         let mut estimator = AttitudeEstimator {
             mounting: self.mounting,
-            filter: self
-                .madgwick
-                .init([1.0, 0.0, 0.0, 0.0], self.sample_period_s()),
+            filter: self.madgwick.init([1.0, 0.0, 0.0, 0.0], self.sample_period_s()),
         };
         estimator.reanchor(initial_attitude_deg);
         estimator
@@ -192,10 +122,7 @@ impl StackConfig {
     /// The two offset controllers.
     pub fn offset_pid(&self) -> OffsetPid {
         let dt = self.sample_period_s();
-        OffsetPid {
-            pitch: self.pitch_pid.init(dt),
-            yaw: self.yaw_pid.init(dt),
-        }
+        OffsetPid { pitch: self.pitch_pid.init(dt), yaw: self.yaw_pid.init(dt) }
     }
 
     /// The oscillator.
@@ -212,10 +139,7 @@ impl StackConfig {
             offset_pid: self.offset_pid(),
             cpg: self.cpg(),
             servos: self.servos,
-            previous: Previous {
-                attitude_deg: initial_attitude_deg,
-                references: None,
-            },
+            previous: Previous { attitude_deg: initial_attitude_deg, references: None },
         })
     }
 }
@@ -233,9 +157,7 @@ impl AttitudeEstimator {
     pub fn update(&mut self, gyro_dps: [f32; 3], acc_g: [f32; 3]) -> [f32; 3] {
         let gyro_rad_s = self.mounting.fc_from_body(gyro_dps).map(f32::to_radians);
         // A rejected sample leaves the attitude as it was, which is the policy we want.
-        let _ = self
-            .filter
-            .update(gyro_rad_s, self.mounting.fc_from_body(acc_g));
+        let _ = self.filter.update(gyro_rad_s, self.mounting.fc_from_body(acc_g));
         self.attitude_deg()
     }
 
@@ -247,8 +169,7 @@ impl AttitudeEstimator {
     /// Sets the attitude from body-labelled Euler angles (start-up, or after a gap).
     pub fn reanchor(&mut self, attitude_deg: [f32; 3]) {
         let fc_euler = self.mounting.fc_euler_from_body(attitude_deg);
-        self.filter
-            .set_quaternion(quaternion_from_euler_deg(fc_euler));
+        self.filter.set_quaternion(quaternion_from_euler_deg(fc_euler));
     }
 
     /// The underlying filter, in the flight-controller frame.
@@ -287,8 +208,7 @@ impl SlowAttitude {
 
     /// Advances the regressor phase without data (across gaps in a replayed log).
     pub fn advance(&mut self, steps: u32) {
-        self.phase_rad =
-            crate::angle::wrap_phase_rad(self.phase_rad + self.phase_step_rad * steps as f32);
+        self.phase_rad = crate::angle::wrap_phase_rad(self.phase_rad + self.phase_step_rad * steps as f32);
     }
 }
 
@@ -299,19 +219,20 @@ pub struct OffsetPid {
     yaw: Pid,
 }
 
-/// Attitude references, degrees.
+/// Attitude references, degrees; `None` leaves that channel uncontrolled (zero offset),
+/// as in the logs where only one channel was flown.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct References {
-    pub pitch_deg: f32,
-    pub yaw_deg: f32,
+    pub pitch_deg: Option<f32>,
+    pub yaw_deg: Option<f32>,
 }
 
 impl OffsetPid {
     /// Pitch PID on the slow pitch mean, yaw PID on the yaw angle.
     pub fn update(&mut self, references: References, pitch_mean_deg: f32, yaw_deg: f32) -> Offsets {
         Offsets {
-            pitch_deg: self.pitch.update(references.pitch_deg, pitch_mean_deg),
-            yaw_deg: self.yaw.update(references.yaw_deg, yaw_deg),
+            pitch_deg: references.pitch_deg.map_or(0.0, |r| self.pitch.update(r, pitch_mean_deg)),
+            yaw_deg: references.yaw_deg.map_or(0.0, |r| self.yaw.update(r, yaw_deg)),
         }
     }
 }
@@ -363,24 +284,12 @@ impl BaselineStack {
         let previous_attitude = self.previous.attitude_deg;
         let previous_references = self.previous.references.unwrap_or(input.references);
         let slow = self.slow.update(previous_attitude);
-        let offsets =
-            self.offset_pid
-                .update(previous_references, slow.pitch_deg, previous_attitude[2]);
+        let offsets = self.offset_pid.update(previous_references, slow.pitch_deg, previous_attitude[2]);
         let cpg_phase_rad = self.cpg.phase_rad();
         let strokes = self.cpg.step(offsets);
         let pulses = self.servos.pulses(strokes);
-        self.previous = Previous {
-            attitude_deg,
-            references: Some(input.references),
-        };
-        StackOutput {
-            attitude_deg,
-            slow,
-            offsets,
-            cpg_phase_rad,
-            strokes,
-            pulses,
-        }
+        self.previous = Previous { attitude_deg, references: Some(input.references) };
+        StackOutput { attitude_deg, slow, offsets, cpg_phase_rad, strokes, pulses }
     }
 
     /// Accounts for `missed_steps` samples that never reached the stack (a gap in a

@@ -1,0 +1,91 @@
+//! The three real AirPulse logs import and replay, and the replay reproduces the onboard
+//! stack. Needs `AIRPULSE_DIR` (set by `.ci/run`); skipped loudly without it.
+
+mod common;
+
+use datagen::config;
+use datagen::import::{ImportReport, import};
+use datagen::log::{Column, FlightLog};
+use datagen::mapping::Mapping;
+use datagen::replay::{ReplayReport, replay};
+use snn_infer::stack::StackConfig;
+
+fn import_and_replay(test: &str, file: &str, overrides: &[&str]) -> Option<(FlightLog, ImportReport, ReplayReport)> {
+    let dir = common::airpulse_dir(test)?;
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let stack: StackConfig = config::load(&common::config("stack.toml"), &overrides).unwrap();
+    let mapping_path = common::config("airpulse.toml");
+    let mapping = Mapping::load(&mapping_path).unwrap();
+    let (log, import_report) = import(&dir.join(file), &mapping_path, &mapping, &stack, None).unwrap();
+    let (_, replay_report) = replay(&log, &stack).unwrap();
+    Some((log, import_report, replay_report))
+}
+
+fn rmse(report: &ReplayReport, column: Column, chained: bool) -> f64 {
+    let agreement = if chained { report.chained(column) } else { report.stage(column) };
+    agreement.unwrap_or_else(|| panic!("{} not compared", column.name())).rmse
+}
+
+#[test]
+fn pitch_offset_log_replays_within_targets() {
+    let Some((log, import, replay)) =
+        import_and_replay("pitch_offset_log_replays_within_targets", "A_offset_0.6_0.55_0.05_trial2.csv", &[])
+    else {
+        return;
+    };
+    assert_eq!(import.experiment, "pitch_offset");
+    assert!(log.len() > 1900);
+    let unwrap = import.unwrap.unwrap();
+    assert!(unwrap.corrected_samples > 800, "{unwrap:?}");
+    assert!(unwrap.median_residual_deg < 1.0, "{unwrap:?}");
+    // Issue targets: Madgwick roll and pitch within 1°.
+    assert!(rmse(&replay, Column::Roll, true) < 0.4);
+    assert!(rmse(&replay, Column::Pitch, true) < 0.4);
+    assert!(rmse(&replay, Column::Yaw, true) < 0.6);
+    assert!(rmse(&replay, Column::PitchRls, true) < 0.7);
+    assert!(rmse(&replay, Column::RollRls, true) < 0.5);
+    // PID offset: 0.5° is the aim; derivative kicks at reference steps keep it at ≈ 0.6°.
+    assert!(rmse(&replay, Column::OffsetPitch, false) < 0.7);
+    assert!(rmse(&replay, Column::OffsetPitch, true) < 0.9);
+    let cpg = import.cpg.unwrap();
+    assert!(cpg.within_one_step_fraction > 0.9, "{cpg:?}");
+    assert!((cpg.amplitude_deg - 64.4).abs() < 1.0, "{cpg:?}");
+    assert!(rmse(&replay, Column::PwmLeft, false) < 20.0);
+    assert!(rmse(&replay, Column::PwmRight, false) < 20.0);
+}
+
+#[test]
+fn yaw_offset_log_replays_within_targets() {
+    let Some((_, import, replay)) =
+        import_and_replay("yaw_offset_log_replays_within_targets", "A_offset_0.15_0.0_0.0_trial5.csv", &[])
+    else {
+        return;
+    };
+    assert_eq!(import.experiment, "yaw_offset");
+    assert!(rmse(&replay, Column::Roll, true) < 0.5);
+    assert!(rmse(&replay, Column::Pitch, true) < 0.5);
+    assert!(rmse(&replay, Column::OffsetYaw, false) < 0.02);
+    assert!(rmse(&replay, Column::OffsetYaw, true) < 0.05);
+    // No pitch channel in a yaw experiment.
+    assert!(replay.chained(Column::OffsetPitch).is_none());
+    // This flight's servos were calibrated differently: the fit finds the right center.
+    assert_eq!(import.cpg.unwrap().center_us, [1400.0, 1640.0]);
+}
+
+#[test]
+fn stroke_velocity_log_replays_with_its_gains() {
+    let Some((log, import, replay)) = import_and_replay(
+        "stroke_velocity_log_replays_with_its_gains",
+        "A_strokvel_0.6_0.7_0.07_trial2.csv",
+        &["pitch_pid.ki=0.7", "pitch_pid.kd=0.07"],
+    ) else {
+        return;
+    };
+    assert_eq!(import.experiment, "stroke_velocity");
+    assert!(import.cpg.is_none() && log.get(Column::CpgPhase).is_none());
+    assert!(rmse(&replay, Column::Roll, true) < 0.3);
+    assert!(rmse(&replay, Column::Pitch, true) < 0.3);
+    assert!(rmse(&replay, Column::OffsetPitch, false) < 0.5);
+    // Pulses are not the offset CPG's here: not compared.
+    assert!(replay.chained(Column::PwmLeft).is_none());
+}
