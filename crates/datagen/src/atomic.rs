@@ -7,10 +7,13 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
-/// Writes `path` through `write`; on any error the temporary file is removed and `path` is
-/// left as it was.
+/// Writes `path` through `write` (creating its folder if needed); on any error the
+/// temporary file is removed and `path` is left as it was.
 pub fn write_atomically(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
     let temporary = temporary_path(path);
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+    }
     let outcome = (|| {
         let file = fs::File::create(&temporary).map_err(|e| Error::io(&temporary, e))?;
         let mut writer = BufWriter::new(file);

@@ -14,7 +14,7 @@ use snn_infer::stack::StackConfig;
 
 use crate::cpg_fit::{CpgFit, fit_cpg};
 use crate::error::{Error, Result};
-use crate::log::{Column, FlightLog};
+use crate::log::{Column, FlightLog, csv_error};
 use crate::mapping::{CpgKind, Mapping, RecordedFormat, ResolvedSignal};
 use crate::units::Unit;
 use crate::unwrap::{UnwrapReport, unwrap_gyro};
@@ -185,7 +185,7 @@ pub fn import(
 /// row"; anything else must be a finite number.
 fn read_paired(path: &Path, bytes: &[u8], skip_rows: usize, wanted: &[&str]) -> Result<RecordedSignals> {
     let mut reader = csv::ReaderBuilder::new().has_headers(true).flexible(false).from_reader(bytes);
-    let header = reader.headers().map_err(|e| Error::file(path, format!("not CSV: {e}")))?.clone();
+    let header = reader.headers().map_err(|e| csv_error(path, e))?.clone();
     let index_of = |name: &str| header.iter().position(|h| h.trim() == name);
     // Columns of other experiments may be absent; the caller checks what it needs.
     let mut columns: Vec<(&str, usize, usize)> = Vec::new();
@@ -205,17 +205,7 @@ fn read_paired(path: &Path, bytes: &[u8], skip_rows: usize, wanted: &[&str]) -> 
         match reader.read_record(&mut record) {
             Ok(false) => break,
             Ok(true) => {}
-            Err(e) => {
-                let line = e.position().map_or(0, |p| p.line());
-                let message = match e.kind() {
-                    csv::ErrorKind::UnequalLengths { expected_len, len, .. } => {
-                        format!("expected {expected_len} fields like the header, found {len}")
-                    }
-                    csv::ErrorKind::Utf8 { .. } => "not CSV text: invalid UTF-8".to_owned(),
-                    _ => e.to_string(),
-                };
-                return Err(Error::line(path, line, None, message));
-            }
+            Err(e) => return Err(csv_error(path, e)),
         }
         data_row += 1;
         if data_row <= skip_rows {

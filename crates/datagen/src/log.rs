@@ -301,7 +301,8 @@ impl FlightLog {
     }
 }
 
-fn csv_error(path: &Path, error: csv::Error) -> Error {
+/// A CSV reader error as a one-line error naming the file and line.
+pub(crate) fn csv_error(path: &Path, error: csv::Error) -> Error {
     let line = error.position().map(|p| p.line());
     let message = match error.kind() {
         csv::ErrorKind::Utf8 { .. } => "not CSV text: invalid UTF-8".to_owned(),
@@ -331,6 +332,14 @@ mod tests {
         let want = [0.0, 150.0, 100.0, 100.0];
         for (got, want) in rate.iter().zip(want) {
             assert!((got - want).abs() < 0.05, "{rate:?}");
+        }
+    }
+
+    #[test]
+    fn readme_documents_every_column() {
+        let readme = include_str!("../../../README.md");
+        for column in Column::ALL {
+            assert!(readme.contains(&format!("`{}`", column.name())), "README lacks `{}`", column.name());
         }
     }
 
