@@ -1,5 +1,6 @@
-//! TOML configs: strict parsing (unknown keys refused) with errors that name the key, and
-//! `--set key.path=value` overrides from the command line.
+//! TOML configs: strict parsing (unknown keys refused) with errors that name the key,
+//! `extends = "base.toml"` to start from another config (tables merge key by key, other
+//! values replace), and `--set key.path=value` overrides from the command line.
 
 use std::path::Path;
 
@@ -15,16 +16,44 @@ pub fn load<T: DeserializeOwned>(path: &Path, overrides: &[String]) -> Result<T>
 
 /// Parses `text` (read from `path`) as `T`, after applying `overrides`.
 pub fn parse<T: DeserializeOwned>(path: &Path, text: &str, overrides: &[String]) -> Result<T> {
-    if overrides.is_empty() {
+    if overrides.is_empty() && !text.contains("extends") {
         return toml::from_str(text).map_err(|e| toml_error(path, text, &e));
     }
-    let mut table: toml::Table = toml::from_str(text).map_err(|e| toml_error(path, text, &e))?;
+    let mut table = parse_table(path, text, 0)?;
     for assignment in overrides {
         apply_override(path, &mut table, assignment)?;
     }
-    toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| Error::file(path, format!("after --set overrides: {}", e.message())))
+    toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| {
+        Error::file(path, format!("{} (in the config merged from `extends` and --set)", e.message()))
+    })
+}
+
+/// The table of `text` with its `extends` chain merged in.
+fn parse_table(path: &Path, text: &str, depth: usize) -> Result<toml::Table> {
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| toml_error(path, text, &e))?;
+    let Some(base) = table.remove("extends") else { return Ok(table) };
+    let Some(base) = base.as_str() else {
+        return Err(Error::key(path, "extends", "expected the path of a base config (a string)"));
+    };
+    if depth >= 8 {
+        return Err(Error::key(path, "extends", "chain of more than 8 configs (a loop?)"));
+    }
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+    let base_text = std::fs::read_to_string(&base_path).map_err(|e| Error::io(&base_path, e))?;
+    let mut merged = parse_table(&base_path, &base_text, depth + 1)?;
+    merge(&mut merged, table);
+    Ok(merged)
+}
+
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(inner)), toml::Value::Table(value)) => merge(inner, value),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
 }
 
 fn apply_override(path: &Path, table: &mut toml::Table, assignment: &str) -> Result<()> {

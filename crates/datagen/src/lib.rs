@@ -4,14 +4,20 @@
 //! The `datagen` binary is a thin CLI over this library.
 
 pub mod atomic;
+pub mod calibration;
 pub mod config;
 pub mod cpg_fit;
+pub mod dataset;
 pub mod error;
+pub mod harness;
 pub mod import;
+pub mod imu;
 pub mod log;
 pub mod mapping;
 pub mod metrics;
 pub mod replay;
+pub mod scenario;
+pub mod simulator;
 pub mod units;
 pub mod unwrap;
 

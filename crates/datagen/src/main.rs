@@ -4,11 +4,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use datagen::calibration::{self, Statistics, pooled, statistics};
+use datagen::dataset::{self, DatasetConfig};
 use datagen::import::{ImportReport, import};
 use datagen::log::FlightLog;
 use datagen::mapping::Mapping;
 use datagen::replay::{ChannelAgreement, ReplayReport, WARMUP_ROWS, replay};
 use datagen::{Error, Result, config};
+use indicatif::{ProgressBar, ProgressStyle};
 use snn_infer::stack::StackConfig;
 
 #[derive(Parser)]
@@ -39,6 +42,30 @@ enum Command {
         /// Canonical log to write.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Fly and label a dataset of demonstration and synthetic flights.
+    Generate {
+        /// Dataset config.
+        #[arg(long, default_value = "configs/datagen.toml")]
+        config: PathBuf,
+        /// Dataset directory (created; an interrupted run in it is finished).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Compare the simulator with the real logs: the same statistics on both, side by side.
+    Calibrate {
+        /// Dataset config (its simulator and demonstration scenarios are flown).
+        #[arg(long, default_value = "configs/datagen.toml")]
+        config: PathBuf,
+        /// Folder of recorded logs to compare with.
+        #[arg(long, default_value = "../shared/data/airpulse")]
+        real: PathBuf,
+        /// Import mapping of the recorded logs.
+        #[arg(long, default_value = "configs/airpulse.toml")]
+        mapping: PathBuf,
+        /// Simulated flights per demonstration scenario.
+        #[arg(long, default_value_t = 4)]
+        flights: usize,
     },
     /// Run the baseline stack over a canonical log and compare with its onboard values.
     Replay {
@@ -80,6 +107,55 @@ fn run(cli: Cli) -> Result<()> {
             log.write(&out)?;
             print_import(&recorded, &out, &report);
         }
+        Command::Generate { config, out } => {
+            let resolved = DatasetConfig::load(&config)?;
+            let bar = ProgressBar::new(dataset::plan(&resolved).len() as u64).with_style(
+                ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} flights ({eta} left)")
+                    .expect("valid template")
+                    .progress_chars("=> "),
+            );
+            bar.set_prefix("generating");
+            let summary = dataset::generate(&config, &resolved, &out, &|done, _| bar.set_position(done as u64))?;
+            bar.finish_and_clear();
+            println!(
+                "{}: {} flights, {:.1} min of flight ({} reused from an interrupted run) in {:.2} s: {:.0}× real time",
+                out.display(),
+                summary.flights,
+                summary.minutes,
+                summary.reused,
+                summary.wall_s,
+                summary.real_time_factor()
+            );
+        }
+        Command::Calibrate { config, real, mapping: mapping_path, flights } => {
+            let resolved = DatasetConfig::load(&config)?;
+            let mapping = Mapping::load(&mapping_path)?;
+            let dt = f64::from(resolved.stack.sample_period_s());
+            let mut recorded: Vec<PathBuf> = std::fs::read_dir(&real)
+                .map_err(|e| Error::io(&real, e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+                .collect();
+            recorded.sort();
+            if recorded.is_empty() {
+                return Err(Error::file(&real, "no .csv logs to compare with"));
+            }
+            let mut columns: Vec<(String, Statistics)> = Vec::new();
+            for path in &recorded {
+                let (log, _) = import(path, &mapping_path, &mapping, &resolved.stack, None)?;
+                let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                let stats =
+                    statistics(&log, dt).ok_or_else(|| Error::file(path, "too few flapping rows to compare"))?;
+                columns.push((name, stats));
+            }
+            let real_pooled = pooled(&columns.iter().map(|(_, s)| s.clone()).collect::<Vec<_>>());
+            let simulated: Vec<Statistics> = dataset::demonstration_flights(&resolved, flights)
+                .iter()
+                .filter_map(|entry| statistics(&dataset::generate_flight(&resolved, entry), dt))
+                .collect();
+            let sim_pooled = pooled(&simulated);
+            print_calibration(&columns, &real_pooled, &sim_pooled, simulated.len());
+        }
         Command::Replay { log, stack: stack_path, overrides, out } => {
             let stack = load_stack(&stack_path, &overrides)?;
             let flight = FlightLog::read(&log)?;
@@ -93,6 +169,38 @@ fn run(cli: Cli) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn print_calibration(real: &[(String, Statistics)], real_pooled: &Statistics, simulated: &Statistics, flights: usize) {
+    let cell = |v: Option<f64>| v.map_or_else(|| "—".to_owned(), |v| format!("{v:.3}"));
+    let names: Vec<&str> = real.iter().map(|(n, _)| n.as_str()).collect();
+    println!("| statistic | {} | real (pooled) | simulated ({flights} flights) | sim / real |", names.join(" | "));
+    println!("|---|{}---|---|---|", "---|".repeat(names.len()));
+    let per_log: Vec<_> = real.iter().map(|(_, s)| calibration::rows(s)).collect();
+    let mut tracking = vec![
+        (
+            "pitch tracking RMSE (slow pitch vs reference), deg",
+            real_pooled.pitch_tracking_rmse_deg,
+            simulated.pitch_tracking_rmse_deg,
+        ),
+        ("yaw tracking RMSE, deg", real_pooled.yaw_tracking_rmse_deg, simulated.yaw_tracking_rmse_deg),
+    ];
+    for (i, ((name, r), (_, s))) in
+        calibration::rows(real_pooled).into_iter().zip(calibration::rows(simulated)).enumerate()
+    {
+        let logs: Vec<String> = per_log.iter().map(|rows| cell(rows[i].1)).collect();
+        let ratio = match (r, s) {
+            (Some(r), Some(s)) if r.abs() > 1e-12 => {
+                let q = s / r;
+                format!("{q:.2} {}", if (q - 1.0).abs() <= 0.2 { "✓" } else { "✗ (beyond 20%)" })
+            }
+            _ => "—".to_owned(),
+        };
+        println!("| {name} | {} | {} | {} | {ratio} |", logs.join(" | "), cell(r), cell(s));
+    }
+    for (name, r, s) in tracking.drain(..) {
+        println!("| {name} | {} | {} | {} | (not calibrated) |", vec!["·"; names.len()].join(" | "), cell(r), cell(s));
+    }
 }
 
 fn print_import(recorded: &Path, out: &Path, r: &ImportReport) {

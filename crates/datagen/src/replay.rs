@@ -10,6 +10,7 @@
 
 use snn_infer::angle::wrap_deg;
 use snn_infer::cpg::Offsets;
+use snn_infer::flight::ImuSample;
 use snn_infer::stack::{InvalidConfig, References, StackConfig, StackInput};
 
 use crate::log::{Column, FlightLog};
@@ -57,9 +58,18 @@ fn compare(replayed: &FlightLog, onboard: &FlightLog, column: Column, rows: &[us
     Some(ChannelAgreement { column, agreement })
 }
 
-/// Runs the stack over `log`; returns the replayed log (the input's IMU, references, CPG
-/// state and ground truth with every stack output recomputed) and the comparisons.
+/// Runs the stack over `log`; returns the replayed log (see [`replay_stack`]) and its
+/// comparisons with the onboard values the log holds.
 pub fn replay(log: &FlightLog, stack: &StackConfig) -> Result<(FlightLog, ReplayReport), InvalidConfig> {
+    let replayed = replay_stack(log, stack)?;
+    let report = compare_with_onboard(log, &replayed, stack);
+    Ok((replayed, report))
+}
+
+/// The baseline's view of a flight: the input's IMU, references, CPG state and ground
+/// truth, with every stack output (attitude, yaw-rate target, slow means, offsets, pulses)
+/// recomputed from the IMU. This is how flights get their labels.
+pub fn replay_stack(log: &FlightLog, stack: &StackConfig) -> Result<FlightLog, InvalidConfig> {
     let n = log.len();
     let gyro = log.vectors(Column::GYRO).expect("canonical logs have gyro");
     let acc = log.vectors(Column::ACC).expect("canonical logs have an accelerometer");
@@ -79,7 +89,8 @@ pub fn replay(log: &FlightLog, stack: &StackConfig) -> Result<(FlightLog, Replay
         if let Some((phase, amplitude)) = cpg_state {
             baseline.cpg_mut().set_state(phase[k], amplitude[k]);
         }
-        let mut output = baseline.step(&StackInput { gyro_dps: gyro[k], acc_g: acc[k], references: references(k) });
+        let imu = ImuSample { gyro_dps: gyro[k], acc_g: acc[k] };
+        let mut output = baseline.step(&StackInput { imu, references: references(k) });
         if let (true, Some(attitude)) = (gaps[k] > 0, &onboard_attitude) {
             baseline.reanchor(attitude[k]);
             output.attitude_deg = attitude[k];
@@ -114,7 +125,13 @@ pub fn replay(log: &FlightLog, stack: &StackConfig) -> Result<(FlightLog, Replay
     );
     replayed.set(Column::PwmLeft, series(&|o| o.pulses.left_us));
     replayed.set(Column::PwmRight, series(&|o| o.pulses.right_us));
+    Ok(replayed)
+}
 
+fn compare_with_onboard(log: &FlightLog, replayed: &FlightLog, stack: &StackConfig) -> ReplayReport {
+    let n = log.len();
+    let gaps = log.gap_steps();
+    let cpg_state = log.get(Column::CpgPhase).zip(log.get(Column::CpgAmplitude));
     let compared: Vec<usize> = (WARMUP_ROWS..n).filter(|&k| gaps[k] == 0).collect();
     // Pulses only mean something while flapping, and only with the CPG phase the robot had.
     let flapping: Vec<usize> = match cpg_state {
@@ -132,10 +149,10 @@ pub fn replay(log: &FlightLog, stack: &StackConfig) -> Result<(FlightLog, Replay
         Column::OffsetPitch,
         Column::OffsetYaw,
     ];
-    report.chained.extend(chained_columns.iter().filter_map(|&c| compare(&replayed, log, c, &compared)));
+    report.chained.extend(chained_columns.iter().filter_map(|&c| compare(replayed, log, c, &compared)));
     report
         .chained
-        .extend([Column::PwmLeft, Column::PwmRight].iter().filter_map(|&c| compare(&replayed, log, c, &flapping)));
+        .extend([Column::PwmLeft, Column::PwmRight].iter().filter_map(|&c| compare(replayed, log, c, &flapping)));
 
     let stages = replay_stages(log, stack);
     report.stages.extend(
@@ -146,7 +163,7 @@ pub fn replay(log: &FlightLog, stack: &StackConfig) -> Result<(FlightLog, Replay
     report
         .stages
         .extend([Column::PwmLeft, Column::PwmRight].iter().filter_map(|&c| compare(&stages, log, c, &flapping)));
-    Ok((replayed, report))
+    report
 }
 
 /// Each block fed the logged values of its inputs, with the onboard timing (the control

@@ -93,6 +93,12 @@ impl Cpg {
         self.amplitude_deg = amplitude_deg;
     }
 
+    /// Changes the frequency (and amplitude) from this step on, keeping the phase.
+    pub fn retune(&mut self, frequency_hz: f32, amplitude_deg: f32, sample_period_s: f32) {
+        self.phase_step_rad = 2.0 * PI * frequency_hz * sample_period_s;
+        self.amplitude_deg = amplitude_deg;
+    }
+
     /// Current amplitude, degrees.
     pub fn amplitude_deg(&self) -> f32 {
         self.amplitude_deg

@@ -13,6 +13,7 @@
 
 pub mod angle;
 pub mod cpg;
+pub mod flight;
 pub mod gyro_bias;
 pub mod madgwick;
 pub mod mounting;

@@ -42,6 +42,14 @@ impl ServoConfig {
     }
 }
 
+impl ServoConfig {
+    /// The stroke angle a pulse commands (inverse of [`ServoConfig::pulse_us`] up to the
+    /// stroke step), deg.
+    pub fn stroke_deg(&self, pulse_us: f32) -> f32 {
+        (pulse_us - self.center_us) / self.us_per_deg - self.trim_deg
+    }
+}
+
 /// The two wing servos.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Deserialize, serde::Serialize))]
@@ -94,6 +102,14 @@ mod tests {
         assert_eq!(right.pulse_us(Some(10.0)), 1523.0);
         let continuous = ServoConfig { stroke_step_deg: 0.0, ..left() };
         assert!((continuous.pulse_us(Some(10.0)) - 1545.2).abs() < 1e-3);
+    }
+
+    #[test]
+    fn stroke_inverts_pulse() {
+        let servo = ServoConfig { stroke_step_deg: 0.0, ..left() };
+        for stroke in [-40.0, 0.0, 12.5] {
+            assert!((servo.stroke_deg(servo.pulse_us(Some(stroke))) - stroke).abs() < 1e-3);
+        }
     }
 
     #[test]

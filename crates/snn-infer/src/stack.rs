@@ -9,6 +9,7 @@
 //! and check it alone.
 
 use crate::cpg::{Cpg, CpgConfig, Offsets, Strokes};
+use crate::flight::{Command, Controller, Estimate, Estimator, ImuSample};
 use crate::madgwick::{Madgwick, MadgwickConfig, quaternion_from_euler_deg};
 use crate::mounting::Mounting;
 use crate::pid::{Pid, PidConfig};
@@ -125,6 +126,16 @@ impl StackConfig {
         OffsetPid { pitch: self.pitch_pid.init(dt), yaw: self.yaw_pid.init(dt) }
     }
 
+    /// The control half, starting from `initial_attitude_deg`.
+    pub fn baseline_controller(&self, initial_attitude_deg: [f32; 3]) -> BaselineController {
+        BaselineController {
+            slow: self.slow_attitude(initial_attitude_deg),
+            offset_pid: self.offset_pid(),
+            previous: Previous { attitude_deg: initial_attitude_deg, references: None },
+            last_slow: SlowMeans { roll_deg: initial_attitude_deg[0], pitch_deg: initial_attitude_deg[1] },
+        }
+    }
+
     /// The oscillator.
     pub fn cpg(&self) -> Cpg {
         self.cpg.init(self.sample_period_s())
@@ -135,11 +146,9 @@ impl StackConfig {
         self.validate()?;
         Ok(BaselineStack {
             estimator: self.attitude_estimator(initial_attitude_deg),
-            slow: self.slow_attitude(initial_attitude_deg),
-            offset_pid: self.offset_pid(),
+            controller: self.baseline_controller(initial_attitude_deg),
             cpg: self.cpg(),
             servos: self.servos,
-            previous: Previous { attitude_deg: initial_attitude_deg, references: None },
         })
     }
 }
@@ -175,6 +184,12 @@ impl AttitudeEstimator {
     /// The underlying filter, in the flight-controller frame.
     pub fn filter(&self) -> &Madgwick {
         &self.filter
+    }
+}
+
+impl Estimator for AttitudeEstimator {
+    fn estimate(&mut self, imu: &ImuSample) -> Estimate {
+        Estimate { attitude_deg: self.update(imu.gyro_dps, imu.acc_g) }
     }
 }
 
@@ -237,11 +252,60 @@ impl OffsetPid {
     }
 }
 
+/// The control half of the baseline: RLS slow means, then the offset PIDs, working (as
+/// onboard) on the previous step's attitude and references.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaselineController {
+    slow: SlowAttitude,
+    offset_pid: OffsetPid,
+    previous: Previous,
+    last_slow: SlowMeans,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Previous {
+    attitude_deg: [f32; 3],
+    references: Option<References>,
+}
+
+impl BaselineController {
+    /// One step: consumes the previous step's attitude and references, remembers these.
+    pub fn update(&mut self, attitude_deg: [f32; 3], references: References) -> (SlowMeans, Offsets) {
+        let previous_attitude = self.previous.attitude_deg;
+        let previous_references = self.previous.references.unwrap_or(references);
+        let slow = self.slow.update(previous_attitude);
+        let offsets = self.offset_pid.update(previous_references, slow.pitch_deg, previous_attitude[2]);
+        self.previous = Previous { attitude_deg, references: Some(references) };
+        self.last_slow = slow;
+        (slow, offsets)
+    }
+
+    /// The slow means computed by the last step.
+    pub fn last_slow(&self) -> SlowMeans {
+        self.last_slow
+    }
+
+    /// Advances the RLS phase over samples that never arrived.
+    pub fn skip(&mut self, missed_steps: u32) {
+        self.slow.advance(missed_steps);
+    }
+
+    /// Replaces the attitude the next step works on.
+    pub fn reanchor(&mut self, attitude_deg: [f32; 3]) {
+        self.previous.attitude_deg = attitude_deg;
+    }
+}
+
+impl Controller for BaselineController {
+    fn command(&mut self, estimate: &Estimate, _imu: &ImuSample, references: &References) -> Command {
+        Command::Offsets(self.update(estimate.attitude_deg, *references).1)
+    }
+}
+
 /// One IMU sample and the pilot's references, body axes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StackInput {
-    pub gyro_dps: [f32; 3],
-    pub acc_g: [f32; 3],
+    pub imu: ImuSample,
     pub references: References,
 }
 
@@ -260,42 +324,30 @@ pub struct StackOutput {
     pub pulses: Pulses,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Previous {
-    attitude_deg: [f32; 3],
-    references: Option<References>,
-}
-
 /// The complete baseline stack.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BaselineStack {
     estimator: AttitudeEstimator,
-    slow: SlowAttitude,
-    offset_pid: OffsetPid,
+    controller: BaselineController,
     cpg: Cpg,
     servos: ServoPair,
-    previous: Previous,
 }
 
 impl BaselineStack {
     /// One control step.
     pub fn step(&mut self, input: &StackInput) -> StackOutput {
-        let attitude_deg = self.estimator.update(input.gyro_dps, input.acc_g);
-        let previous_attitude = self.previous.attitude_deg;
-        let previous_references = self.previous.references.unwrap_or(input.references);
-        let slow = self.slow.update(previous_attitude);
-        let offsets = self.offset_pid.update(previous_references, slow.pitch_deg, previous_attitude[2]);
+        let attitude_deg = self.estimator.update(input.imu.gyro_dps, input.imu.acc_g);
+        let (slow, offsets) = self.controller.update(attitude_deg, input.references);
         let cpg_phase_rad = self.cpg.phase_rad();
         let strokes = self.cpg.step(offsets);
         let pulses = self.servos.pulses(strokes);
-        self.previous = Previous { attitude_deg, references: Some(input.references) };
         StackOutput { attitude_deg, slow, offsets, cpg_phase_rad, strokes, pulses }
     }
 
     /// Accounts for `missed_steps` samples that never reached the stack (a gap in a
     /// replayed log): the oscillator phases move on.
     pub fn skip(&mut self, missed_steps: u32) {
-        self.slow.advance(missed_steps);
+        self.controller.skip(missed_steps);
         self.cpg.advance(missed_steps);
     }
 
@@ -303,7 +355,7 @@ impl BaselineStack {
     /// the next step's control uses it.
     pub fn reanchor(&mut self, attitude_deg: [f32; 3]) {
         self.estimator.reanchor(attitude_deg);
-        self.previous.attitude_deg = attitude_deg;
+        self.controller.reanchor(attitude_deg);
     }
 
     /// The oscillator (to replay the phase and amplitude a log recorded).

@@ -1,0 +1,40 @@
+//! The onboard control loop's interfaces: an estimator turns each IMU sample into an
+//! attitude estimate, a controller turns estimate, sample and references into a wing
+//! command. The baseline stack implements both; the learned networks implement them too, so
+//! the simulator's closed loop and the firmware run either without change.
+
+use crate::cpg::Offsets;
+use crate::pwm::Pulses;
+use crate::stack::References;
+
+/// One 100 Hz IMU sample in body axes, bias-corrected.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ImuSample {
+    pub gyro_dps: [f32; 3],
+    pub acc_g: [f32; 3],
+}
+
+/// An attitude estimate `[roll, pitch, yaw]` in body labels, degrees.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Estimate {
+    pub attitude_deg: [f32; 3],
+}
+
+/// What a controller asks of the wings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// CPG offsets (CPG-aware controllers): the CPG keeps the rhythm.
+    Offsets(Offsets),
+    /// Servo pulses directly (CPG-agnostic controllers).
+    Pulses(Pulses),
+}
+
+/// IMU sample → attitude estimate, once per control step.
+pub trait Estimator {
+    fn estimate(&mut self, imu: &ImuSample) -> Estimate;
+}
+
+/// Estimate, raw sample and references → wing command, once per control step.
+pub trait Controller {
+    fn command(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Command;
+}
