@@ -41,9 +41,19 @@ fn parse_table(path: &Path, text: &str, depth: usize) -> Result<toml::Table> {
     let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
     let base_text = std::fs::read_to_string(&base_path).map_err(|e| Error::io(&base_path, e))?;
     let mut merged = parse_table(&base_path, &base_text, depth + 1)?;
+    // Paths are relative to the file that sets them: anchor the base's to its folder.
+    for key in PATH_KEYS {
+        if let Some(toml::Value::String(value)) = merged.get_mut(*key) {
+            let anchored = base_path.parent().unwrap_or(Path::new(".")).join(&*value);
+            *value = anchored.to_string_lossy().into_owned();
+        }
+    }
     merge(&mut merged, table);
     Ok(merged)
 }
+
+/// Top-level keys that hold file paths.
+const PATH_KEYS: &[&str] = &["stack"];
 
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {

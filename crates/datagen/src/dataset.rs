@@ -29,8 +29,8 @@ use crate::error::{Error, Result};
 use crate::harness::{FlightSetup, fly};
 use crate::imu::ImuConfig;
 use crate::log::FlightLog;
-use crate::replay::replay_stack;
-use crate::scenario::{Pilot, ScenarioConfig};
+use crate::replay::{Start, replay_stack};
+use crate::scenario::{ScenarioConfig, ScenarioPilot};
 use crate::simulator::{FlightVariation, InvalidValue, SimulatorConfig};
 
 /// Version of the generator, recorded in every manifest.
@@ -363,11 +363,11 @@ pub fn generate_flight(config: &ResolvedConfig, entry: &FlightEntry) -> FlightLo
         duration_s: entry.duration_s,
         resting_attitude_deg: [0.0, resting_pitch, rng.random_range(-180.0..180.0)],
     };
-    let mut pilot = Pilot::new(scenario, stack.sample_period_s(), &mut rng);
+    let mut pilot = ScenarioPilot::new(scenario, stack.sample_period_s(), &mut rng);
     let mut estimator = stack.attitude_estimator([0.0; 3]);
     let mut controller = stack.baseline_controller([0.0; 3]);
     let flown = fly(&setup, &mut estimator, &mut controller, &mut pilot, &mut rng);
-    replay_stack(&flown, &stack).expect("the stack config was validated")
+    replay_stack(&flown, &stack, Start::Level).expect("the stack config was validated")
 }
 
 /// What a generation run did.
@@ -410,7 +410,14 @@ pub fn generate(
         .map_err(|e| Error::file(out, format!("cannot serialise the manifest: {e}")))?;
     prepare_directory(config_path, out, &text, &header)?;
     write_atomically(&out.join(IN_PROGRESS), |w| w.write_all(header.as_bytes()).map_err(|e| Error::io(out, e)))?;
-    std::fs::create_dir_all(out.join("flights")).map_err(|e| Error::io(&out.join("flights"), e))?;
+    let flights_dir = out.join("flights");
+    std::fs::create_dir_all(&flights_dir).map_err(|e| Error::io(&flights_dir, e))?;
+    // A killed run can leave the temporary file of the flight it was writing.
+    for entry in std::fs::read_dir(&flights_dir).map_err(|e| Error::io(&flights_dir, e))?.flatten() {
+        if entry.file_name().to_string_lossy().contains(".tmp-") {
+            std::fs::remove_file(entry.path()).map_err(|e| Error::io(&entry.path(), e))?;
+        }
+    }
 
     let done = std::sync::atomic::AtomicUsize::new(0);
     let total = manifest.flights.len();

@@ -44,7 +44,7 @@ pub fn fly(
     setup: &FlightSetup,
     estimator: &mut dyn Estimator,
     controller: &mut dyn Controller,
-    pilot: &mut Pilot,
+    pilot: &mut dyn Pilot,
     rng: &mut impl Rng,
 ) -> FlightLog {
     let stack = setup.stack;
@@ -112,7 +112,7 @@ pub fn fly(
             other => other,
         };
         pending.push_back(perturbed);
-        let applied = if pending.len() > pilot.command_delay_steps {
+        let applied = if pending.len() > pilot.command_delay_steps() {
             pending.pop_front().expect("non-empty")
         } else {
             Command::Offsets(Offsets::default())

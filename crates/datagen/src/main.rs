@@ -9,7 +9,7 @@ use datagen::dataset::{self, DatasetConfig};
 use datagen::import::{ImportReport, import};
 use datagen::log::FlightLog;
 use datagen::mapping::Mapping;
-use datagen::replay::{ChannelAgreement, ReplayReport, WARMUP_ROWS, replay};
+use datagen::replay::{ChannelAgreement, ReplayReport, Start, WARMUP_ROWS, replay};
 use datagen::{Error, Result, config};
 use indicatif::{ProgressBar, ProgressStyle};
 use snn_infer::stack::StackConfig;
@@ -76,6 +76,10 @@ enum Command {
         /// Override a stack config value, e.g. `--set pitch_pid.ki=0.7`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
+        /// Start the attitude filter level (as simulated flights were labelled) instead of
+        /// at the first row's logged attitude.
+        #[arg(long)]
+        start_level: bool,
         /// Where to write the replayed log.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -156,10 +160,10 @@ fn run(cli: Cli) -> Result<()> {
             let sim_pooled = pooled(&simulated);
             print_calibration(&columns, &real_pooled, &sim_pooled, simulated.len());
         }
-        Command::Replay { log, stack: stack_path, overrides, out } => {
+        Command::Replay { log, stack: stack_path, overrides, start_level, out } => {
             let stack = load_stack(&stack_path, &overrides)?;
             let flight = FlightLog::read(&log)?;
-            let (replayed, report) = replay(&flight, &stack)
+            let (replayed, report) = replay(&flight, &stack, if start_level { Start::Level } else { Start::Logged })
                 .map_err(|e| Error::key(&stack_path, e.key, format!("must be {}", e.expected)))?;
             print_replay(&log, &report);
             if let Some(out) = out {

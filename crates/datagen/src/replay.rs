@@ -58,10 +58,20 @@ fn compare(replayed: &FlightLog, onboard: &FlightLog, column: Column, rows: &[us
     Some(ChannelAgreement { column, agreement })
 }
 
+/// Where the replayed attitude filter starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Start {
+    /// From the first row's logged attitude when the log has one (real logs began mid-run).
+    #[default]
+    Logged,
+    /// From level, as the firmware boots (how simulated flights were labelled).
+    Level,
+}
+
 /// Runs the stack over `log`; returns the replayed log (see [`replay_stack`]) and its
 /// comparisons with the onboard values the log holds.
-pub fn replay(log: &FlightLog, stack: &StackConfig) -> Result<(FlightLog, ReplayReport), InvalidConfig> {
-    let replayed = replay_stack(log, stack)?;
+pub fn replay(log: &FlightLog, stack: &StackConfig, start: Start) -> Result<(FlightLog, ReplayReport), InvalidConfig> {
+    let replayed = replay_stack(log, stack, start)?;
     let report = compare_with_onboard(log, &replayed, stack);
     Ok((replayed, report))
 }
@@ -69,7 +79,7 @@ pub fn replay(log: &FlightLog, stack: &StackConfig) -> Result<(FlightLog, Replay
 /// The baseline's view of a flight: the input's IMU, references, CPG state and ground
 /// truth, with every stack output (attitude, yaw-rate target, slow means, offsets, pulses)
 /// recomputed from the IMU. This is how flights get their labels.
-pub fn replay_stack(log: &FlightLog, stack: &StackConfig) -> Result<FlightLog, InvalidConfig> {
+pub fn replay_stack(log: &FlightLog, stack: &StackConfig, start: Start) -> Result<FlightLog, InvalidConfig> {
     let n = log.len();
     let gyro = log.vectors(Column::GYRO).expect("canonical logs have gyro");
     let acc = log.vectors(Column::ACC).expect("canonical logs have an accelerometer");
@@ -79,7 +89,10 @@ pub fn replay_stack(log: &FlightLog, stack: &StackConfig) -> Result<FlightLog, I
     let references = |k: usize| References { pitch_deg: ref_pitch.map(|r| r[k]), yaw_deg: ref_yaw.map(|r| r[k]) };
     let cpg_state = log.get(Column::CpgPhase).zip(log.get(Column::CpgAmplitude));
 
-    let initial_attitude = onboard_attitude.as_ref().map_or([0.0; 3], |a| a[0]);
+    let initial_attitude = match (start, &onboard_attitude) {
+        (Start::Logged, Some(attitude)) => attitude[0],
+        _ => [0.0; 3],
+    };
     let mut baseline = stack.init(initial_attitude)?;
     let mut outputs = Vec::with_capacity(n);
     for k in 0..n {

@@ -184,22 +184,31 @@ pub struct PilotStep {
     pub kick_dps: Option<[f32; 3]>,
 }
 
-/// A scenario in flight.
+/// Whoever flies the robot: references and perturbations, step by step.
+pub trait Pilot {
+    /// The inputs for the next step of `dt` seconds.
+    fn step(&mut self, dt: f32, rng: &mut dyn rand::RngCore) -> PilotStep;
+    /// Control steps between a command and its effect (a tracking delay).
+    fn command_delay_steps(&self) -> usize {
+        0
+    }
+}
+
+/// A configured scenario in flight.
 #[derive(Debug, Clone)]
-pub struct Pilot {
+pub struct ScenarioPilot {
     config: ScenarioConfig,
     pitch: ReferenceTrack,
     yaw: ReferenceTrack,
     noise: [f32; 2],
     next_kick_s: f32,
-    /// Command delay of this flight, control steps.
-    pub command_delay_steps: usize,
+    command_delay_steps: usize,
 }
 
-impl Pilot {
-    pub fn new(config: &ScenarioConfig, sample_period_s: f32, rng: &mut impl Rng) -> Pilot {
+impl ScenarioPilot {
+    pub fn new(config: &ScenarioConfig, sample_period_s: f32, rng: &mut impl Rng) -> ScenarioPilot {
         let delay_s = uniform(rng, config.command_delay_s);
-        Pilot {
+        ScenarioPilot {
             pitch: ReferenceTrack::new(config.pitch_range_deg, rng),
             yaw: ReferenceTrack::new(config.yaw_range_deg, rng),
             noise: [0.0; 2],
@@ -208,9 +217,15 @@ impl Pilot {
             config: config.clone(),
         }
     }
+}
 
-    /// The pilot's inputs for the next step of `dt` seconds.
-    pub fn step(&mut self, dt: f32, rng: &mut impl Rng) -> PilotStep {
+impl Pilot for ScenarioPilot {
+    fn command_delay_steps(&self) -> usize {
+        self.command_delay_steps
+    }
+
+    fn step(&mut self, dt: f32, mut rng: &mut dyn rand::RngCore) -> PilotStep {
+        let rng = &mut rng;
         let c = &self.config;
         let pitch = self.pitch.step(c.references, c.reference_period_s, dt, rng);
         let yaw = self.yaw.step(c.references, c.reference_period_s, dt, rng);

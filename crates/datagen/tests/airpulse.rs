@@ -7,7 +7,7 @@ use datagen::config;
 use datagen::import::{ImportReport, import};
 use datagen::log::{Column, FlightLog};
 use datagen::mapping::Mapping;
-use datagen::replay::{ReplayReport, replay};
+use datagen::replay::{ReplayReport, Start, replay};
 use snn_infer::stack::StackConfig;
 
 fn import_and_replay(test: &str, file: &str, overrides: &[&str]) -> Option<(FlightLog, ImportReport, ReplayReport)> {
@@ -17,7 +17,7 @@ fn import_and_replay(test: &str, file: &str, overrides: &[&str]) -> Option<(Flig
     let mapping_path = common::config("airpulse.toml");
     let mapping = Mapping::load(&mapping_path).unwrap();
     let (log, import_report) = import(&dir.join(file), &mapping_path, &mapping, &stack, None).unwrap();
-    let (_, replay_report) = replay(&log, &stack).unwrap();
+    let (_, replay_report) = replay(&log, &stack, Start::Logged).unwrap();
     Some((log, import_report, replay_report))
 }
 

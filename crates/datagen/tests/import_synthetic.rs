@@ -7,18 +7,13 @@ use std::f32::consts::PI;
 
 use datagen::config;
 use datagen::import::import;
+use datagen::imu::logger_storage_dps;
 use datagen::log::{Column, FlightLog};
 use datagen::mapping::Mapping;
 use snn_infer::stack::StackConfig;
 
 const ROWS: usize = 600;
 const DROPPED: [usize; 3] = [300, 301, 302];
-
-/// The logger's storage: int16 of the rate × 100.
-fn logger_wrap(rate_dps: f32) -> f32 {
-    let counts = (rate_dps * 100.0).round() as i64;
-    ((counts + 32768).rem_euclid(65536) - 32768) as f32 / 100.0
-}
 
 fn round2(v: f32) -> f32 {
     (v * 100.0).round() / 100.0
@@ -74,7 +69,7 @@ fn write_recorded(stack: &StackConfig, flight: &Flight) -> String {
     csv.push('\n');
     let stamp = |k: usize| 1_758_000_000_000.0_f64 + 10.0 * k as f64 + 0.3125;
     let imu_row = |k: usize| -> Vec<f32> {
-        let fc_gyro = stack.mounting.fc_from_body(flight.gyro[k]).map(|v| logger_wrap(round2(v)));
+        let fc_gyro = stack.mounting.fc_from_body(flight.gyro[k]).map(|v| logger_storage_dps(round2(v)));
         let fc_acc = stack.mounting.fc_from_body(flight.acc[k]).map(round2);
         [fc_gyro, fc_acc].concat()
     };
@@ -131,7 +126,7 @@ fn recovers_true_rates_joins_by_timestamp_and_marks_the_gap() {
 
     let wrapped_true = (0..ROWS)
         .filter(|k| !DROPPED.contains(k))
-        .filter(|&k| flight.gyro[k].iter().any(|v| (logger_wrap(round2(*v)) - round2(*v)).abs() > 1.0))
+        .filter(|&k| flight.gyro[k].iter().any(|v| (logger_storage_dps(round2(*v)) - round2(*v)).abs() > 1.0))
         .count();
     let unwrap = report.unwrap.as_ref().unwrap();
     assert_eq!(unwrap.corrected_samples, wrapped_true);
