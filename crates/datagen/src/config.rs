@@ -41,19 +41,39 @@ fn parse_table(path: &Path, text: &str, depth: usize) -> Result<toml::Table> {
     let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
     let base_text = std::fs::read_to_string(&base_path).map_err(|e| Error::io(&base_path, e))?;
     let mut merged = parse_table(&base_path, &base_text, depth + 1)?;
-    // Paths are relative to the file that sets them: anchor the base's to its folder.
-    for key in PATH_KEYS {
-        if let Some(toml::Value::String(value)) = merged.get_mut(*key) {
-            let anchored = base_path.parent().unwrap_or(Path::new(".")).join(&*value);
-            *value = anchored.to_string_lossy().into_owned();
+    // Paths are relative to the file that sets them: a base in another folder has its paths
+    // made absolute (a base in the same folder needs nothing, and stays portable).
+    let base_folder = base_path.parent().unwrap_or(Path::new("."));
+    if base_folder != path.parent().unwrap_or(Path::new(".")) {
+        let base_folder = std::path::absolute(base_folder).map_err(|e| Error::io(base_folder, e))?;
+        for key in PATH_KEYS {
+            anchor(&mut merged, key, &base_folder);
         }
     }
     merge(&mut merged, table);
     Ok(merged)
 }
 
-/// Top-level keys that hold file paths.
-const PATH_KEYS: &[&str] = &["stack"];
+/// Makes the relative path at dotted `key` of `table` relative to `folder` instead.
+fn anchor(table: &mut toml::Table, key: &str, folder: &Path) {
+    let mut parts = key.split('.').peekable();
+    let mut table = table;
+    while let Some(part) = parts.next() {
+        if parts.peek().is_some() {
+            match table.get_mut(part) {
+                Some(toml::Value::Table(inner)) => table = inner,
+                _ => return,
+            }
+        } else if let Some(toml::Value::String(value)) = table.get_mut(part)
+            && Path::new(value.as_str()).is_relative()
+        {
+            *value = folder.join(&*value).to_string_lossy().into_owned();
+        }
+    }
+}
+
+/// Keys (dotted) that hold file paths, in the configs of datagen and snn-train.
+const PATH_KEYS: &[&str] = &["stack", "out", "data.dataset"];
 
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {

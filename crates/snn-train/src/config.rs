@@ -1,0 +1,158 @@
+//! Training configs (`configs/est.toml`, …): strict TOML, checked before training starts.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::DataConfig;
+use crate::error::{Error, Result};
+use crate::loss::LossConfig;
+use crate::model::NetworkConfig;
+
+/// The CPU backend Burn runs the model on (the fused loops run on the host either way).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BackendKind {
+    /// burn-flex: Burn's pure-Rust CPU backend (the default: faster here).
+    Flex,
+    /// burn-ndarray (deprecated upstream, kept usable).
+    Ndarray,
+}
+
+impl BackendKind {
+    /// The device, with or without autodiff.
+    pub fn device(self, autodiff: bool) -> burn::tensor::Device {
+        #[allow(deprecated)]
+        let device = match self {
+            BackendKind::Flex => burn::tensor::Device::flex(),
+            BackendKind::Ndarray => burn::tensor::Device::ndarray(),
+        };
+        if autodiff { device.autodiff() } else { device }
+    }
+}
+
+/// `[optimizer]`: Adam with global gradient-norm clipping.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimizerConfig {
+    pub learning_rate: f64,
+    /// Global L2 norm the gradient is clipped to (0: no clipping).
+    pub gradient_clip_norm: f32,
+    #[serde(default = "default_beta_1")]
+    pub beta_1: f32,
+    #[serde(default = "default_beta_2")]
+    pub beta_2: f32,
+    #[serde(default = "default_epsilon")]
+    pub epsilon: f32,
+}
+
+fn default_beta_1() -> f32 {
+    0.9
+}
+fn default_beta_2() -> f32 {
+    0.999
+}
+fn default_epsilon() -> f32 {
+    1e-8
+}
+
+/// A whole training config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Run name (reports, exported artifacts).
+    pub name: String,
+    /// Run directory (checkpoints, metrics), relative to the config file.
+    pub out: PathBuf,
+    pub seed: u64,
+    #[serde(default = "default_backend")]
+    pub backend: BackendKind,
+    pub epochs: usize,
+    pub batch_size: usize,
+    /// Caps the training batches per epoch (0: all).
+    #[serde(default)]
+    pub max_batches_per_epoch: usize,
+    /// A batch loss above this multiple of the first epoch's mean is a divergence.
+    #[serde(default = "default_explode")]
+    pub divergence_factor: f32,
+    pub data: DataConfig,
+    pub model: NetworkConfig,
+    pub loss: LossConfig,
+    pub optimizer: OptimizerConfig,
+}
+
+fn default_backend() -> BackendKind {
+    BackendKind::Flex
+}
+
+fn default_explode() -> f32 {
+    1e3
+}
+
+/// A config and the paths it names, resolved against its folder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Resolved {
+    pub path: PathBuf,
+    pub config: TrainConfig,
+    pub dataset: PathBuf,
+    pub run_dir: PathBuf,
+}
+
+impl TrainConfig {
+    /// Reads and checks a config (`overrides`: `key.path=value`, as in datagen).
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Resolved> {
+        let config: TrainConfig = datagen::config::load(path, overrides)?;
+        config.validate(path)?;
+        let folder = path.parent().unwrap_or(Path::new("."));
+        Ok(Resolved {
+            path: path.to_path_buf(),
+            dataset: folder.join(&config.data.dataset),
+            run_dir: folder.join(&config.out),
+            config,
+        })
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        let key = |k: &str, expected: &str| Err(Error::key(path, k, format!("must be {expected}")));
+        if self.name.is_empty() {
+            return key("name", "non-empty");
+        }
+        if self.epochs == 0 {
+            return key("epochs", "≥ 1");
+        }
+        if self.batch_size == 0 {
+            return key("batch_size", "≥ 1");
+        }
+        if !(self.divergence_factor.is_finite() && self.divergence_factor > 1.0) {
+            return key("divergence_factor", "finite and > 1");
+        }
+        self.data.validate(path)?;
+        self.model.validate().map_err(|e| Error::key(path, e.key, format!("must be {}", e.expected)))?;
+        let l = &self.loss;
+        if !(l.huber_delta.is_finite() && l.huber_delta > 0.0) {
+            return key("loss.huber_delta", "finite and > 0");
+        }
+        if !(l.pearson_weight.is_finite() && l.pearson_weight >= 0.0) {
+            return key("loss.pearson_weight", "finite and ≥ 0");
+        }
+        if l.warmup_steps >= self.data.window_steps {
+            return key("loss.warmup_steps", "shorter than data.window_steps");
+        }
+        let o = &self.optimizer;
+        if !(o.learning_rate.is_finite() && o.learning_rate > 0.0) {
+            return key("optimizer.learning_rate", "finite and > 0");
+        }
+        if !(o.gradient_clip_norm.is_finite() && o.gradient_clip_norm >= 0.0) {
+            return key("optimizer.gradient_clip_norm", "finite and ≥ 0");
+        }
+        for (value, name) in [(o.beta_1, "optimizer.beta_1"), (o.beta_2, "optimizer.beta_2")] {
+            if !(0.0..1.0).contains(&value) {
+                return key(name, "in [0, 1)");
+            }
+        }
+        if !(o.epsilon.is_finite() && o.epsilon > 0.0) {
+            return key("optimizer.epsilon", "finite and > 0");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,356 @@
+//! The fused layers as Burn autodiff operations.
+//!
+//! Each op copies its inputs to host buffers, runs [`crate::kernel`] (projection and time
+//! loop), and returns the layer's output as one tensor; its backward runs the kernel's BPTT
+//! and registers a gradient for every tracked input. On a device without autodiff only the
+//! forward runs. The ops work on any device whose inner backend is Flex or NdArray (the CPU
+//! backends this crate enables); the loop itself always runs on the host.
+
+#[allow(deprecated)]
+use burn::backend::NdArray;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::{BalancedCheckpointing, CheckpointStrategy, NoCheckpointing};
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Backend, DispatchDevice, DispatchKindConversion, Flex, TensorMetadata};
+use burn::tensor::{DispatchTensor, GradientCheckpointingStrategy, Tensor, TensorData};
+
+use crate::kernel::{self, Dims, InputKind, LifParams, LifTrace};
+
+/// A backend primitive as a host vector (row-major).
+fn to_host<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
+    let data: TensorData =
+        burn::tensor::read_sync(B::float_into_data(tensor)).expect("reading a CPU tensor cannot fail");
+    data.try_into_vec::<f32>().expect("the networks are f32")
+}
+
+fn from_host<B: Backend, const D: usize>(values: Vec<f32>, shape: [usize; D], device: &B::Device) -> FloatTensor<B> {
+    B::float_from_data(TensorData::new(values, shape), device)
+}
+
+fn dims_of<P: TensorMetadata>(input: &P, weight: &P) -> Dims {
+    let (shape, weight) = (input.shape(), weight.shape());
+    Dims { batch: shape[0], steps: shape[1], inputs: shape[2], neurons: weight[0] }
+}
+
+/// A host gradient as a primitive of rank 1 to 3.
+fn gradient<B: Backend>(values: Vec<f32>, shape: &[usize], device: &B::Device) -> FloatTensor<B> {
+    match shape {
+        [a] => from_host::<B, 1>(values, [*a], device),
+        [a, b] => from_host::<B, 2>(values, [*a, *b], device),
+        [a, b, c] => from_host::<B, 3>(values, [*a, *b, *c], device),
+        _ => unreachable!("layer tensors have rank 1 to 3"),
+    }
+}
+
+/// Registers the gradient of parent `index` when that parent needs one.
+macro_rules! register {
+    ($B:ty, $ops:expr, $grads:expr, $device:expr, $index:expr, $values:expr, $shape:expr) => {
+        if let Some(Some(node)) = $ops.parents.get($index) {
+            $grads.register::<$B>(node.id, gradient::<$B>($values, $shape, $device));
+        }
+    };
+}
+
+/// The inputs of a LIF layer's time loop, on the host.
+#[derive(Debug, Clone)]
+struct LifHost {
+    dims: Dims,
+    input: Vec<f32>,
+    input_weight: Vec<f32>,
+    input_kind: InputKind,
+    current_leak: Vec<f32>,
+    voltage_leak: Vec<f32>,
+    threshold: Vec<f32>,
+    recurrent: Option<Vec<f32>>,
+    surrogate_slope: f32,
+}
+
+impl LifHost {
+    fn params(&self) -> LifParams<'_> {
+        LifParams {
+            input_weight: &self.input_weight,
+            input_kind: self.input_kind,
+            current_leak: &self.current_leak,
+            voltage_leak: &self.voltage_leak,
+            threshold: &self.threshold,
+            recurrent: self.recurrent.as_deref(),
+            surrogate_slope: self.surrogate_slope,
+        }
+    }
+}
+
+/// Saved for the backward pass.
+#[derive(Debug, Clone)]
+struct LifState {
+    host: LifHost,
+    trace: LifTrace,
+}
+
+#[derive(Debug)]
+struct LifBackward;
+
+/// Parents in order: input, input weight, current leak, voltage leak, threshold, then
+/// (recurrent layers) the recurrent weights.
+impl<B: Backend, const N: usize> Backward<B, N> for LifBackward {
+    type State = LifState;
+
+    fn backward(self, ops: Ops<Self::State, N>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let LifState { host, trace } = ops.state;
+        let grad_spikes = grads.consume::<B>(&ops.node);
+        let device = grad_spikes.device();
+        let dims = host.dims;
+        let g = kernel::lif_backward(dims, &host.input, &to_host::<B>(grad_spikes), &host.params(), &trace);
+        let (n, m) = (dims.neurons, dims.inputs);
+        register!(B, ops, grads, &device, 0, g.input, &[dims.batch, dims.steps, m]);
+        register!(B, ops, grads, &device, 1, g.input_weight, &[n, m]);
+        register!(B, ops, grads, &device, 2, g.current_leak, &[n]);
+        register!(B, ops, grads, &device, 3, g.voltage_leak, &[n]);
+        register!(B, ops, grads, &device, 4, g.threshold, &[n]);
+        if let Some(r) = g.recurrent {
+            register!(B, ops, grads, &device, 5, r, &[n, n]);
+        }
+    }
+}
+
+/// The LIF op's inputs, as primitives of one backend.
+struct LifInputs<T> {
+    input: T,
+    input_weight: T,
+    current_leak: T,
+    voltage_leak: T,
+    threshold: T,
+    recurrent: Option<T>,
+}
+
+/// Host copies of the LIF op's inputs.
+fn lif_host<B: Backend>(inputs: LifInputs<FloatTensor<B>>, input_kind: InputKind, surrogate_slope: f32) -> LifHost {
+    LifHost {
+        dims: dims_of(&inputs.input, &inputs.input_weight),
+        input: to_host::<B>(inputs.input),
+        input_weight: to_host::<B>(inputs.input_weight),
+        input_kind,
+        current_leak: to_host::<B>(inputs.current_leak),
+        voltage_leak: to_host::<B>(inputs.voltage_leak),
+        threshold: to_host::<B>(inputs.threshold),
+        recurrent: inputs.recurrent.map(to_host::<B>),
+        surrogate_slope,
+    }
+}
+
+fn lif_autodiff<B: Backend, C: CheckpointStrategy>(
+    inputs: LifInputs<FloatTensor<Autodiff<B, C>>>,
+    input_kind: InputKind,
+    surrogate_slope: f32,
+) -> FloatTensor<Autodiff<B, C>> {
+    let (input, input_node) = inputs.input.into_parts();
+    let (input_weight, weight_node) = inputs.input_weight.into_parts();
+    let (current_leak, current_node) = inputs.current_leak.into_parts();
+    let (voltage_leak, voltage_node) = inputs.voltage_leak.into_parts();
+    let (threshold, threshold_node) = inputs.threshold.into_parts();
+    let (recurrent, recurrent_node) = match inputs.recurrent.map(|r| r.into_parts()) {
+        Some((r, node)) => (Some(r), Some(node)),
+        None => (None, None),
+    };
+    let device = input.device();
+    let inner = LifInputs { input, input_weight, current_leak, voltage_leak, threshold, recurrent };
+    let host = lif_host::<B>(inner, input_kind, surrogate_slope);
+    let dims = host.dims;
+    let trace = kernel::lif_forward(dims, &host.input, &host.params());
+    let spikes = from_host::<B, 3>(trace.spikes.clone(), [dims.batch, dims.steps, dims.neurons], &device);
+    let state = LifState { host, trace };
+    let nodes = [input_node, weight_node, current_node, voltage_node, threshold_node];
+    match recurrent_node {
+        Some(recurrent_node) => {
+            let [a, b, c, d, e] = nodes;
+            match LifBackward.prepare::<C>([a, b, c, d, e, recurrent_node]).compute_bound().stateful() {
+                OpsKind::Tracked(prep) => prep.finish(state, spikes),
+                OpsKind::UnTracked(prep) => prep.finish(spikes),
+            }
+        }
+        None => match LifBackward.prepare::<C>(nodes).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => prep.finish(state, spikes),
+            OpsKind::UnTracked(prep) => prep.finish(spikes),
+        },
+    }
+}
+
+fn lif_plain<B: Backend>(
+    inputs: LifInputs<FloatTensor<B>>,
+    input_kind: InputKind,
+    surrogate_slope: f32,
+) -> FloatTensor<B> {
+    let device = inputs.input.device();
+    let host = lif_host::<B>(inputs, input_kind, surrogate_slope);
+    let dims = host.dims;
+    let trace = kernel::lif_forward(dims, &host.input, &host.params());
+    from_host::<B, 3>(trace.spikes, [dims.batch, dims.steps, dims.neurons], &device)
+}
+
+#[derive(Debug, Clone)]
+struct RnnState {
+    dims: Dims,
+    input: Vec<f32>,
+    input_weight: Vec<f32>,
+    recurrent: Vec<f32>,
+    hidden: Vec<f32>,
+}
+
+#[derive(Debug)]
+struct RnnBackward;
+
+impl<B: Backend> Backward<B, 3> for RnnBackward {
+    type State = RnnState;
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let RnnState { dims, input, input_weight, recurrent, hidden } = ops.state;
+        let grad_hidden = grads.consume::<B>(&ops.node);
+        let device = grad_hidden.device();
+        let g = kernel::relu_rnn_backward(dims, &input, &to_host::<B>(grad_hidden), &input_weight, &recurrent, &hidden);
+        let (n, m) = (dims.neurons, dims.inputs);
+        register!(B, ops, grads, &device, 0, g.input, &[dims.batch, dims.steps, m]);
+        register!(B, ops, grads, &device, 1, g.input_weight, &[n, m]);
+        register!(B, ops, grads, &device, 2, g.recurrent, &[n, n]);
+    }
+}
+
+fn rnn_autodiff<B: Backend, C: CheckpointStrategy>(
+    input: FloatTensor<Autodiff<B, C>>,
+    input_weight: FloatTensor<Autodiff<B, C>>,
+    recurrent: FloatTensor<Autodiff<B, C>>,
+) -> FloatTensor<Autodiff<B, C>> {
+    let (input, input_node) = input.into_parts();
+    let (input_weight, weight_node) = input_weight.into_parts();
+    let (recurrent, recurrent_node) = recurrent.into_parts();
+    let device = input.device();
+    let dims = dims_of(&input, &input_weight);
+    let (input, input_weight, recurrent) = (to_host::<B>(input), to_host::<B>(input_weight), to_host::<B>(recurrent));
+    let hidden = kernel::relu_rnn_forward(dims, &input, &input_weight, &recurrent);
+    let output = from_host::<B, 3>(hidden.clone(), [dims.batch, dims.steps, dims.neurons], &device);
+    match RnnBackward.prepare::<C>([input_node, weight_node, recurrent_node]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish(RnnState { dims, input, input_weight, recurrent, hidden }, output),
+        OpsKind::UnTracked(prep) => prep.finish(output),
+    }
+}
+
+fn rnn_plain<B: Backend>(
+    input: FloatTensor<B>,
+    input_weight: FloatTensor<B>,
+    recurrent: FloatTensor<B>,
+) -> FloatTensor<B> {
+    let device = input.device();
+    let dims = dims_of(&input, &input_weight);
+    let hidden =
+        kernel::relu_rnn_forward(dims, &to_host::<B>(input), &to_host::<B>(input_weight), &to_host::<B>(recurrent));
+    from_host::<B, 3>(hidden, [dims.batch, dims.steps, dims.neurons], &device)
+}
+
+/// Calls `plain` on a device without autodiff and `tracked` (with the device's checkpoint
+/// strategy) on an autodiff device, for the inner backend `B`.
+macro_rules! dispatch {
+    ($B:ty, $device:expr, $plain:expr, $tracked:ident) => {
+        match $device.gradient_checkpointing_strategy() {
+            None => $plain,
+            Some(GradientCheckpointingStrategy::Disabled) => $tracked!($B, NoCheckpointing),
+            Some(GradientCheckpointingStrategy::Balanced) => $tracked!($B, BalancedCheckpointing),
+        }
+    };
+}
+
+/// A LIF layer's tensors, for [`lif_layer`].
+#[derive(Debug, Clone)]
+pub struct LifLayerInputs {
+    /// The layer's input `[batch, steps, inputs]`.
+    pub input: Tensor<3>,
+    /// `[neurons, inputs]`.
+    pub input_weight: Tensor<2>,
+    /// Per neuron, already through the sigmoid / relu.
+    pub current_leak: Tensor<1>,
+    pub voltage_leak: Tensor<1>,
+    pub threshold: Tensor<1>,
+    /// `[post, pre]`.
+    pub recurrent: Option<Tensor<2>>,
+}
+
+/// Converts every tensor to a primitive of backend `P`.
+macro_rules! primitives {
+    ($inputs:expr, $P:ty) => {{
+        let i = $inputs;
+        LifInputs {
+            input: i.input.try_into_primitive::<$P>().expect("one device"),
+            input_weight: i.input_weight.try_into_primitive::<$P>().expect("one device"),
+            current_leak: i.current_leak.try_into_primitive::<$P>().expect("one device"),
+            voltage_leak: i.voltage_leak.try_into_primitive::<$P>().expect("one device"),
+            threshold: i.threshold.try_into_primitive::<$P>().expect("one device"),
+            recurrent: i.recurrent.map(|r| r.try_into_primitive::<$P>().expect("one device")),
+        }
+    }};
+}
+
+/// Spikes `[batch, steps, neurons]` of a CUBA-LIF layer: projection of its input (dense, or
+/// event-driven when the input is a spike train) and time loop, fused.
+pub fn lif_layer(inputs: LifLayerInputs, input_kind: InputKind, surrogate_slope: f32) -> Tensor<3> {
+    fn on<B: Backend>(inputs: LifLayerInputs, kind: InputKind, slope: f32) -> Tensor<3>
+    where
+        DispatchTensor: DispatchKindConversion<B>
+            + DispatchKindConversion<Autodiff<B, NoCheckpointing>>
+            + DispatchKindConversion<Autodiff<B, BalancedCheckpointing>>,
+    {
+        macro_rules! tracked {
+            ($inner:ty, $C:ty) => {
+                Tensor::from_primitive::<Autodiff<$inner, $C>>(lif_autodiff::<$inner, $C>(primitives!(inputs, Autodiff<$inner, $C>), kind, slope))
+            };
+        }
+        let device = inputs.input.device();
+        dispatch!(B, device, Tensor::from_primitive::<B>(lif_plain::<B>(primitives!(inputs, B), kind, slope)), tracked)
+    }
+    match inputs.input.device().without_autodiff().as_dispatch() {
+        DispatchDevice::Flex(_) => on::<Flex>(inputs, input_kind, surrogate_slope),
+        #[allow(deprecated)]
+        DispatchDevice::NdArray(_) => on::<NdArray>(inputs, input_kind, surrogate_slope),
+        #[allow(unreachable_patterns)]
+        other => panic!("the fused LIF layer runs on the CPU backends (Flex, NdArray), not {other:?}"),
+    }
+}
+
+/// Hidden states `[batch, steps, neurons]` of a bias-free ReLU recurrent layer with input
+/// weight `[neurons, inputs]` and recurrent weight `[neurons, neurons]`.
+pub fn relu_rnn_layer(input: Tensor<3>, input_weight: Tensor<2>, recurrent: Tensor<2>) -> Tensor<3> {
+    fn on<B: Backend>(input: Tensor<3>, input_weight: Tensor<2>, recurrent: Tensor<2>) -> Tensor<3>
+    where
+        DispatchTensor: DispatchKindConversion<B>
+            + DispatchKindConversion<Autodiff<B, NoCheckpointing>>
+            + DispatchKindConversion<Autodiff<B, BalancedCheckpointing>>,
+    {
+        let device = input.device();
+        macro_rules! tracked {
+            ($inner:ty, $C:ty) => {{
+                let p = |t: Tensor<2>| t.try_into_primitive::<Autodiff<$inner, $C>>().expect("one device");
+                let input = input.try_into_primitive::<Autodiff<$inner, $C>>().expect("one device");
+                Tensor::from_primitive::<Autodiff<$inner, $C>>(rnn_autodiff::<$inner, $C>(
+                    input,
+                    p(input_weight),
+                    p(recurrent),
+                ))
+            }};
+        }
+        dispatch!(
+            B,
+            device,
+            {
+                let p = |t: Tensor<2>| t.try_into_primitive::<B>().expect("one device");
+                let input = input.try_into_primitive::<B>().expect("one device");
+                Tensor::from_primitive::<B>(rnn_plain::<B>(input, p(input_weight), p(recurrent)))
+            },
+            tracked
+        )
+    }
+    match input.device().without_autodiff().as_dispatch() {
+        DispatchDevice::Flex(_) => on::<Flex>(input, input_weight, recurrent),
+        #[allow(deprecated)]
+        DispatchDevice::NdArray(_) => on::<NdArray>(input, input_weight, recurrent),
+        #[allow(unreachable_patterns)]
+        other => panic!("the fused ReLU layer runs on the CPU backends (Flex, NdArray), not {other:?}"),
+    }
+}

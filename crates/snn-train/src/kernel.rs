@@ -1,0 +1,575 @@
+//! The fused layers: projection and time loop, forward and backward, in plain Rust.
+//!
+//! Burn's autodiff graph costs microseconds per op, and a layer at T = 2500 has tens of
+//! thousands of ops per sequence; worse, slicing a tracked tensor per step makes the backward
+//! quadratic in T. So each recurrent layer — its input projection for all steps at once, then
+//! its time loop — runs here on contiguous `f32` buffers, forward and BPTT, and
+//! [`crate::fused`] wraps it as one autodiff operation. Projections of spike trains are
+//! event-driven: only the weights of inputs that spiked are added (and, in the backward, only
+//! their weight gradients accumulated); the recurrent projection of the layer's own spikes
+//! likewise. Dense products go through `matrixmultiply`.
+//!
+//! Layout is batch-major, `[batch, steps, features]`, so that batch elements — independent
+//! through time — run in parallel on fixed chunks stepped in lockstep; partial gradients are
+//! summed in chunk order, so results do not depend on the number of threads.
+//!
+//! CUBA-LIF, as the reference code implements it (the fresh current enters the voltage):
+//! `i[t] = a_i·i[t−1] + W·u[t] + R·s[t−1]`, `v[t] = a_v·v[t−1]·(1 − s[t−1]) + i[t]`,
+//! `s[t] = [v[t] > θ]`, with the arctan surrogate `∂s/∂v ≈ 1 / (1 + κ(v − θ)²)` in the
+//! backward pass, through the surrogate, the hard reset and the recurrence.
+
+use rayon::prelude::*;
+
+/// Batch elements per parallel task, stepped through time in lockstep so that the per-step
+/// recurrent products are small matrix products. Fixed, for determinism.
+const BATCH_CHUNK: usize = 16;
+
+/// Shape of one layer's sequences: batch, steps, the layer's inputs and neurons.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    pub batch: usize,
+    pub steps: usize,
+    pub inputs: usize,
+    pub neurons: usize,
+}
+
+impl Dims {
+    /// Elements of a `[batch, steps, neurons]` buffer.
+    pub fn len(&self) -> usize {
+        self.batch * self.steps * self.neurons
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Elements of the `[batch, steps, inputs]` input.
+    pub fn input_len(&self) -> usize {
+        self.batch * self.steps * self.inputs
+    }
+}
+
+/// `c ← a·b + beta·c` for row-major `a: [m, k]`, `b: [k, n]`, `c: [m, n]`; with `b_transposed`,
+/// `b` is stored `[n, k]` and read as its transpose.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], b_transposed: bool, beta: f32, c: &mut [f32]) {
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n, "gemm operand sizes");
+    if m == 0 || n == 0 {
+        return;
+    }
+    let (rsb, csb) = if b_transposed { (1, k as isize) } else { (n as isize, 1) };
+    // SAFETY: the slices hold at least the m·k, k·n and m·n elements the strides address,
+    // and `c` cannot alias `a` or `b` (it is borrowed mutably).
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            k as isize,
+            1,
+            b.as_ptr(),
+            rsb,
+            csb,
+            beta,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
+/// `c ← aᵀ·b + c` for row-major `a: [rows, m]`, `b: [rows, n]`, `c: [m, n]`: the sum over rows
+/// of the outer products `a[r]ᵀ b[r]`.
+fn gemm_sum_outer(rows: usize, m: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+    assert!(a.len() >= rows * m && b.len() >= rows * n && c.len() >= m * n, "gemm operand sizes");
+    if rows == 0 {
+        return;
+    }
+    // SAFETY: as in `gemm`; `a` is read as its transpose through the strides.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            rows,
+            n,
+            1.0,
+            a.as_ptr(),
+            1,
+            m as isize,
+            b.as_ptr(),
+            n as isize,
+            1,
+            1.0,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
+fn transpose(matrix: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut out = vec![0.0; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[c * rows + r] = matrix[r * cols + c];
+        }
+    }
+    out
+}
+
+fn add(total: &mut [f32], part: &[f32]) {
+    for (t, p) in total.iter_mut().zip(part) {
+        *t += p;
+    }
+}
+
+/// How a layer's input reaches it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputKind {
+    /// Real-valued signals: a dense projection.
+    Dense,
+    /// Spike trains (0/1): the projection adds the weight columns of inputs that spiked.
+    Spikes,
+}
+
+/// `x ← W·u` for every row of `u: [rows, inputs]`, with `w_by_input` = `Wᵀ`, `[inputs, neurons]`.
+fn project(kind: InputKind, rows: usize, inputs: usize, neurons: usize, u: &[f32], w_by_input: &[f32], x: &mut [f32]) {
+    match kind {
+        InputKind::Dense => gemm(rows, inputs, neurons, u, w_by_input, false, 0.0, x),
+        InputKind::Spikes => {
+            x[..rows * neurons].fill(0.0);
+            for r in 0..rows {
+                let row = &mut x[r * neurons..(r + 1) * neurons];
+                for (j, _) in u[r * inputs..(r + 1) * inputs].iter().enumerate().filter(|(_, s)| **s != 0.0) {
+                    add(row, &w_by_input[j * neurons..(j + 1) * neurons]);
+                }
+            }
+        }
+    }
+}
+
+/// `dW += δᵀ·u` over rows (`d_w: [neurons, inputs]`), event-driven for spike inputs.
+fn project_weight_gradient(
+    kind: InputKind,
+    rows: usize,
+    inputs: usize,
+    neurons: usize,
+    delta: &[f32],
+    u: &[f32],
+    d_w_by_input: &mut [f32],
+) {
+    match kind {
+        // dWᵀ[j, k] += Σ_r u[r, j]·δ[r, k]
+        InputKind::Dense => gemm_sum_outer(rows, inputs, neurons, u, delta, d_w_by_input),
+        InputKind::Spikes => {
+            for r in 0..rows {
+                let d = &delta[r * neurons..(r + 1) * neurons];
+                for (j, _) in u[r * inputs..(r + 1) * inputs].iter().enumerate().filter(|(_, s)| **s != 0.0) {
+                    add(&mut d_w_by_input[j * neurons..(j + 1) * neurons], d);
+                }
+            }
+        }
+    }
+}
+
+/// A LIF layer's weights and per-neuron constants (leaks and threshold already through their
+/// sigmoid / relu).
+#[derive(Debug, Clone, Copy)]
+pub struct LifParams<'a> {
+    /// `W`, `[neurons, inputs]` row-major.
+    pub input_weight: &'a [f32],
+    pub input_kind: InputKind,
+    /// `a_i`, `[neurons]`.
+    pub current_leak: &'a [f32],
+    /// `a_v`, `[neurons]`.
+    pub voltage_leak: &'a [f32],
+    /// `θ`, `[neurons]`.
+    pub threshold: &'a [f32],
+    /// `R`, `[post, pre]` row-major, or `None` for a feed-forward layer.
+    pub recurrent: Option<&'a [f32]>,
+    /// Surrogate sharpness κ.
+    pub surrogate_slope: f32,
+}
+
+/// What the forward pass keeps for the backward pass, `[batch, steps, neurons]` each.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LifTrace {
+    pub spikes: Vec<f32>,
+    pub voltage: Vec<f32>,
+    pub current: Vec<f32>,
+}
+
+/// Gradients of a LIF layer's inputs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LifGrads {
+    /// Of the layer's input, `[batch, steps, inputs]`.
+    pub input: Vec<f32>,
+    /// `[neurons, inputs]`.
+    pub input_weight: Vec<f32>,
+    /// `[post, pre]`, when the layer is recurrent.
+    pub recurrent: Option<Vec<f32>>,
+    pub current_leak: Vec<f32>,
+    pub voltage_leak: Vec<f32>,
+    pub threshold: Vec<f32>,
+}
+
+/// Runs the layer over its `input` (`[batch, steps, inputs]`).
+pub fn lif_forward(dims: Dims, input: &[f32], params: &LifParams) -> LifTrace {
+    assert_eq!(input.len(), dims.input_len(), "input shape");
+    let (n, m) = (dims.neurons, dims.inputs);
+    let w_by_input = transpose(params.input_weight, n, m);
+    // Column j of R (the weights from presynaptic neuron j) as a contiguous row.
+    let r_by_source = params.recurrent.map(|r| transpose(r, n, n));
+    let mut trace =
+        LifTrace { spikes: vec![0.0; dims.len()], voltage: vec![0.0; dims.len()], current: vec![0.0; dims.len()] };
+    let (chunk, input_chunk) = (BATCH_CHUNK * dims.steps * n, BATCH_CHUNK * dims.steps * m);
+    trace
+        .spikes
+        .par_chunks_mut(chunk)
+        .zip(trace.voltage.par_chunks_mut(chunk))
+        .zip(trace.current.par_chunks_mut(chunk))
+        .zip(input.par_chunks(input_chunk))
+        .for_each(|(((spikes, voltage), current), input)| {
+            let sequences = input.len() / (dims.steps * m);
+            // The projection of every step, into `current`; the loop then adds to it in place.
+            project(params.input_kind, sequences * dims.steps, m, n, input, &w_by_input, current);
+            let mut i = vec![0.0_f32; sequences * n];
+            let mut v = vec![0.0_f32; sequences * n];
+            let mut s = vec![0.0_f32; sequences * n];
+            let mut active: Vec<Vec<usize>> = vec![Vec::with_capacity(n); sequences];
+            for t in 0..dims.steps {
+                for (b, active) in active.iter_mut().enumerate() {
+                    let row = (b * dims.steps + t) * n;
+                    let (i, v, s) =
+                        (&mut i[b * n..(b + 1) * n], &mut v[b * n..(b + 1) * n], &mut s[b * n..(b + 1) * n]);
+                    for k in 0..n {
+                        i[k] = params.current_leak[k] * i[k] + current[row + k];
+                    }
+                    if let Some(r_by_source) = &r_by_source {
+                        for &j in active.iter() {
+                            add(i, &r_by_source[j * n..(j + 1) * n]);
+                        }
+                    }
+                    active.clear();
+                    for k in 0..n {
+                        v[k] = params.voltage_leak[k] * v[k] * (1.0 - s[k]) + i[k];
+                        s[k] = if v[k] > params.threshold[k] { 1.0 } else { 0.0 };
+                        if s[k] > 0.0 {
+                            active.push(k);
+                        }
+                    }
+                    spikes[row..row + n].copy_from_slice(s);
+                    voltage[row..row + n].copy_from_slice(v);
+                    current[row..row + n].copy_from_slice(i);
+                }
+            }
+        });
+    trace
+}
+
+/// BPTT of [`lif_forward`], given the layer input and the gradient of the loss with respect
+/// to the spikes.
+pub fn lif_backward(dims: Dims, input: &[f32], grad_spikes: &[f32], params: &LifParams, trace: &LifTrace) -> LifGrads {
+    assert_eq!(grad_spikes.len(), dims.len(), "gradient shape");
+    let (n, m) = (dims.neurons, dims.inputs);
+    let (chunk, input_chunk) = (BATCH_CHUNK * dims.steps * n, BATCH_CHUNK * dims.steps * m);
+    let mut grad_input = vec![0.0_f32; dims.input_len()];
+    let partials: Vec<[Vec<f32>; 5]> = grad_input
+        .par_chunks_mut(input_chunk)
+        .zip(input.par_chunks(input_chunk))
+        .zip(grad_spikes.par_chunks(chunk))
+        .zip(trace.spikes.par_chunks(chunk))
+        .zip(trace.voltage.par_chunks(chunk).zip(trace.current.par_chunks(chunk)))
+        .map(|((((grad_input, input), grad_spikes), spikes), (voltage, current))| {
+            let sequences = grad_spikes.len() / (dims.steps * n);
+            let mut d_current_leak = vec![0.0_f32; n];
+            let mut d_voltage_leak = vec![0.0_f32; n];
+            let mut d_threshold = vec![0.0_f32; n];
+            // δi for every step of the chunk: the gradient of the projected input current.
+            let mut d_current = vec![0.0_f32; sequences * dims.steps * n];
+            let mut dv_next = vec![0.0_f32; sequences * n];
+            let mut di_next = vec![0.0_f32; sequences * n];
+            let mut g = vec![0.0_f32; sequences * n];
+            for t in (0..dims.steps).rev() {
+                // dL/ds[t]: downstream, through the own reset at t + 1, through R at t + 1.
+                for b in 0..sequences {
+                    let row = (b * dims.steps + t) * n;
+                    for k in 0..n {
+                        let j = b * n + k;
+                        g[j] = grad_spikes[row + k] - params.voltage_leak[k] * voltage[row + k] * dv_next[j];
+                    }
+                }
+                if let Some(r) = params.recurrent {
+                    gemm(sequences, n, n, &di_next, r, false, 1.0, &mut g);
+                }
+                for b in 0..sequences {
+                    let row = (b * dims.steps + t) * n;
+                    let previous = t.checked_sub(1).map(|p| (b * dims.steps + p) * n);
+                    for k in 0..n {
+                        let j = b * n + k;
+                        let u = voltage[row + k] - params.threshold[k];
+                        let surrogate = 1.0 / (1.0 + params.surrogate_slope * u * u);
+                        let dv = g[j] * surrogate + dv_next[j] * params.voltage_leak[k] * (1.0 - spikes[row + k]);
+                        let di = dv + di_next[j] * params.current_leak[k];
+                        d_current[row + k] = di;
+                        d_threshold[k] -= g[j] * surrogate;
+                        if let Some(p) = previous {
+                            d_current_leak[k] += di * current[p + k];
+                            d_voltage_leak[k] += dv * voltage[p + k] * (1.0 - spikes[p + k]);
+                        }
+                        dv_next[j] = dv;
+                        di_next[j] = di;
+                    }
+                }
+            }
+            let rows = sequences * dims.steps;
+            // Through the projection: dL/du = δi·W, dWᵀ += uᵀ·δi.
+            gemm(rows, n, m, &d_current, params.input_weight, false, 0.0, grad_input);
+            let mut d_w_by_input = vec![0.0_f32; m * n];
+            project_weight_gradient(params.input_kind, rows, m, n, &d_current, input, &mut d_w_by_input);
+            // dRᵀ[j, k] += Σ s[t−1, j]·δi[t, k]: event-driven over the previous step's spikes.
+            let mut d_r_by_source = vec![0.0_f32; if params.recurrent.is_some() { n * n } else { 0 }];
+            if params.recurrent.is_some() {
+                for b in 0..sequences {
+                    let start = b * dims.steps * n;
+                    let steps = dims.steps - 1;
+                    project_weight_gradient(
+                        InputKind::Spikes,
+                        steps,
+                        n,
+                        n,
+                        &d_current[start + n..],
+                        &spikes[start..],
+                        &mut d_r_by_source,
+                    );
+                }
+            }
+            [d_w_by_input, d_r_by_source, d_current_leak, d_voltage_leak, d_threshold]
+        })
+        .collect();
+    let mut total = [
+        vec![0.0_f32; m * n],
+        vec![0.0_f32; if params.recurrent.is_some() { n * n } else { 0 }],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+    ];
+    for part in &partials {
+        for (t, p) in total.iter_mut().zip(part) {
+            add(t, p);
+        }
+    }
+    let [d_w_by_input, d_r_by_source, current_leak, voltage_leak, threshold] = total;
+    LifGrads {
+        input: grad_input,
+        input_weight: transpose(&d_w_by_input, m, n),
+        recurrent: params.recurrent.map(|_| transpose(&d_r_by_source, n, n)),
+        current_leak,
+        voltage_leak,
+        threshold,
+    }
+}
+
+/// A bias-free ReLU recurrent layer (the ANN baseline): `h[t] = max(0, W·u[t] + R·h[t−1])`.
+/// Returns `h`, `[batch, steps, neurons]`.
+pub fn relu_rnn_forward(dims: Dims, input: &[f32], input_weight: &[f32], recurrent: &[f32]) -> Vec<f32> {
+    assert_eq!(input.len(), dims.input_len(), "input shape");
+    let (n, m) = (dims.neurons, dims.inputs);
+    let (chunk, input_chunk) = (BATCH_CHUNK * dims.steps * n, BATCH_CHUNK * dims.steps * m);
+    let w_by_input = transpose(input_weight, n, m);
+    let r_by_source = transpose(recurrent, n, n);
+    let mut hidden = vec![0.0_f32; dims.len()];
+    hidden.par_chunks_mut(chunk).zip(input.par_chunks(input_chunk)).for_each(|(hidden, input)| {
+        let sequences = input.len() / (dims.steps * m);
+        project(InputKind::Dense, sequences * dims.steps, m, n, input, &w_by_input, hidden);
+        let mut state = vec![0.0_f32; sequences * n];
+        let mut pre = vec![0.0_f32; sequences * n];
+        for t in 0..dims.steps {
+            for b in 0..sequences {
+                let row = (b * dims.steps + t) * n;
+                pre[b * n..(b + 1) * n].copy_from_slice(&hidden[row..row + n]);
+            }
+            gemm(sequences, n, n, &state, &r_by_source, false, 1.0, &mut pre);
+            for b in 0..sequences {
+                let row = (b * dims.steps + t) * n;
+                for k in 0..n {
+                    let h = pre[b * n + k].max(0.0);
+                    state[b * n + k] = h;
+                    hidden[row + k] = h;
+                }
+            }
+        }
+    });
+    hidden
+}
+
+/// Gradients of a ReLU recurrent layer: of its input, `W` and `R`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RnnGrads {
+    pub input: Vec<f32>,
+    pub input_weight: Vec<f32>,
+    pub recurrent: Vec<f32>,
+}
+
+/// BPTT of [`relu_rnn_forward`].
+pub fn relu_rnn_backward(
+    dims: Dims,
+    input: &[f32],
+    grad_hidden: &[f32],
+    input_weight: &[f32],
+    recurrent: &[f32],
+    hidden: &[f32],
+) -> RnnGrads {
+    let (n, m) = (dims.neurons, dims.inputs);
+    let (chunk, input_chunk) = (BATCH_CHUNK * dims.steps * n, BATCH_CHUNK * dims.steps * m);
+    let mut grad_input = vec![0.0_f32; dims.input_len()];
+    let partials: Vec<[Vec<f32>; 2]> = grad_input
+        .par_chunks_mut(input_chunk)
+        .zip(input.par_chunks(input_chunk))
+        .zip(grad_hidden.par_chunks(chunk).zip(hidden.par_chunks(chunk)))
+        .map(|((grad_input, input), (grad_hidden, hidden))| {
+            let sequences = grad_hidden.len() / (dims.steps * n);
+            let mut d_pre = vec![0.0_f32; sequences * dims.steps * n];
+            let mut d_pre_next = vec![0.0_f32; sequences * n];
+            let mut g = vec![0.0_f32; sequences * n];
+            for t in (0..dims.steps).rev() {
+                for b in 0..sequences {
+                    let row = (b * dims.steps + t) * n;
+                    g[b * n..(b + 1) * n].copy_from_slice(&grad_hidden[row..row + n]);
+                }
+                // dL/dh[t] += δpre[t + 1]·R
+                gemm(sequences, n, n, &d_pre_next, recurrent, false, 1.0, &mut g);
+                for b in 0..sequences {
+                    let row = (b * dims.steps + t) * n;
+                    for k in 0..n {
+                        let d = if hidden[row + k] > 0.0 { g[b * n + k] } else { 0.0 };
+                        d_pre_next[b * n + k] = d;
+                        d_pre[row + k] = d;
+                    }
+                }
+            }
+            let rows = sequences * dims.steps;
+            gemm(rows, n, m, &d_pre, input_weight, false, 0.0, grad_input);
+            let mut d_w_by_input = vec![0.0_f32; m * n];
+            project_weight_gradient(InputKind::Dense, rows, m, n, &d_pre, input, &mut d_w_by_input);
+            let mut d_r_by_source = vec![0.0_f32; n * n];
+            for b in 0..sequences {
+                let start = b * dims.steps * n;
+                project_weight_gradient(
+                    InputKind::Dense,
+                    dims.steps - 1,
+                    n,
+                    n,
+                    &d_pre[start + n..],
+                    &hidden[start..],
+                    &mut d_r_by_source,
+                );
+            }
+            [d_w_by_input, d_r_by_source]
+        })
+        .collect();
+    let mut total = [vec![0.0_f32; m * n], vec![0.0_f32; n * n]];
+    for part in &partials {
+        for (t, p) in total.iter_mut().zip(part) {
+            add(t, p);
+        }
+    }
+    let [d_w_by_input, d_r_by_source] = total;
+    RnnGrads {
+        input: grad_input,
+        input_weight: transpose(&d_w_by_input, m, n),
+        recurrent: transpose(&d_r_by_source, n, n),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn single(input: &[f32]) -> Dims {
+        Dims { batch: 1, steps: input.len(), inputs: 1, neurons: 1 }
+    }
+
+    #[test]
+    fn lif_forward_hand_computed() {
+        // One neuron, W = 1, a_i = a_v = 0.5, θ = 1, input 0.6 each step:
+        // i = 0.6, 0.9, 1.05; v = 0.6, 1.2 (spike), 1.05 (reset removes 0.5·1.2) → spike.
+        let params = LifParams {
+            input_weight: &[1.0],
+            input_kind: InputKind::Dense,
+            current_leak: &[0.5],
+            voltage_leak: &[0.5],
+            threshold: &[1.0],
+            recurrent: None,
+            surrogate_slope: 30.0,
+        };
+        let input = [0.6, 0.6, 0.6];
+        let trace = lif_forward(single(&input), &input, &params);
+        assert_eq!(trace.spikes, vec![0.0, 1.0, 1.0]);
+        for (got, want) in trace.current.iter().zip([0.6, 0.9, 1.05]) {
+            assert!((got - want).abs() < 1e-6);
+        }
+        for (got, want) in trace.voltage.iter().zip([0.6, 1.2, 1.05]) {
+            assert!((got - want).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn recurrent_spikes_feed_the_next_step() {
+        // Neuron 0 spikes at t = 0 and, through R[1][0] = 2, makes neuron 1 spike at t = 1.
+        let dims = Dims { batch: 1, steps: 2, inputs: 2, neurons: 2 };
+        let params = LifParams {
+            input_weight: &[1.0, 0.0, 0.0, 1.0],
+            input_kind: InputKind::Spikes,
+            current_leak: &[0.0, 0.0],
+            voltage_leak: &[0.0, 0.0],
+            threshold: &[0.5, 1.0],
+            recurrent: Some(&[0.0, 0.0, 2.0, 0.0]),
+            surrogate_slope: 30.0,
+        };
+        let trace = lif_forward(dims, &[1.0, 0.0, 0.0, 0.0], &params);
+        assert_eq!(trace.spikes, vec![1.0, 0.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn spike_and_dense_projections_agree() {
+        let dims = Dims { batch: 3, steps: 5, inputs: 4, neurons: 3 };
+        let input: Vec<f32> = (0..dims.input_len()).map(|k| ((k * 7) % 3 == 0) as u8 as f32).collect();
+        let weight: Vec<f32> = (0..12).map(|k| (k as f32 * 0.37).sin()).collect();
+        let params = |input_kind| LifParams {
+            input_weight: &weight,
+            input_kind,
+            current_leak: &[0.8, 0.7, 0.9],
+            voltage_leak: &[0.8, 0.9, 0.6],
+            threshold: &[0.3, 0.4, 0.5],
+            recurrent: None,
+            surrogate_slope: 30.0,
+        };
+        let (dense, sparse) = (
+            lif_forward(dims, &input, &params(InputKind::Dense)),
+            lif_forward(dims, &input, &params(InputKind::Spikes)),
+        );
+        assert_eq!(dense.spikes, sparse.spikes);
+        let g: Vec<f32> = (0..dims.len()).map(|k| (k as f32).cos()).collect();
+        let (a, b) = (
+            lif_backward(dims, &input, &g, &params(InputKind::Dense), &dense),
+            lif_backward(dims, &input, &g, &params(InputKind::Spikes), &sparse),
+        );
+        for (x, y) in a.input_weight.iter().zip(&b.input_weight) {
+            assert!((x - y).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn relu_rnn_hand_computed() {
+        let dims = Dims { batch: 1, steps: 2, inputs: 1, neurons: 1 };
+        // W = 1: h0 = relu(1) = 1; h1 = relu(−0.2 + 0.5·1) = 0.3.
+        let h = relu_rnn_forward(dims, &[1.0, -0.2], &[1.0], &[0.5]);
+        assert!((h[0] - 1.0).abs() < 1e-6 && (h[1] - 0.3).abs() < 1e-6);
+        // L = h1: dL/du1 = 1, dL/du0 = 0.5 (through R), dL/dR = h0 = 1, dL/dW = u1 + 0.5·u0 = 0.3.
+        let g = relu_rnn_backward(dims, &[1.0, -0.2], &[0.0, 1.0], &[1.0], &[0.5], &h);
+        assert!((g.input[0] - 0.5).abs() < 1e-6 && (g.input[1] - 1.0).abs() < 1e-6);
+        assert!((g.recurrent[0] - 1.0).abs() < 1e-6 && (g.input_weight[0] - 0.3).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,164 @@
+//! The fused kernels against the op-by-op reference, and the reference against finite
+//! differences.
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use snn_train::loss::LossConfig;
+use snn_train::model::{Loop, Network, NetworkConfig, NeuronKind};
+use snn_train::neuron::SpikeFunction;
+
+fn device() -> Device {
+    Device::flex().autodiff()
+}
+
+fn random_tensor(shape: [usize; 3], rng: &mut StdRng, low: f32, high: f32, device: &Device) -> Tensor<3> {
+    let values: Vec<f32> = (0..shape.iter().product()).map(|_| rng.random_range(low..high)).collect();
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+/// Every parameter's name, shape and values (in visiting order).
+fn parameters(model: &Network) -> Vec<(String, Vec<f32>)> {
+    #[derive(Default)]
+    struct Collect {
+        path: Vec<String>,
+        out: Vec<(String, Vec<f32>)>,
+    }
+    impl ModuleVisitor for Collect {
+        fn enter_module(&mut self, name: &str, _: &str) {
+            self.path.push(name.to_owned());
+        }
+        fn exit_module(&mut self, _: &str, _: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.out.push((self.path.join("."), param.val().into_data().try_into_vec::<f32>().unwrap()));
+        }
+    }
+    let mut collect = Collect::default();
+    model.visit(&mut collect);
+    collect.out
+}
+
+/// Every parameter's gradient of `loss`, in the same order as [`parameters`].
+fn gradients(model: &Network, loss: Tensor<1>) -> Vec<Vec<f32>> {
+    struct Grads<'a> {
+        grads: &'a burn::tensor::Gradients,
+        out: Vec<Vec<f32>>,
+    }
+    impl ModuleVisitor for Grads<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let g = param.val().grad(self.grads).expect("every parameter gets a gradient");
+            self.out.push(g.into_data().try_into_vec::<f32>().unwrap());
+        }
+    }
+    let grads = loss.backward();
+    let mut visitor = Grads { grads: &grads, out: Vec::new() };
+    model.visit(&mut visitor);
+    visitor.out
+}
+
+/// The model with parameter `index` element `element` moved by `delta`.
+fn nudged(model: &Network, index: usize, element: usize, delta: f32) -> Network {
+    struct Nudge {
+        index: usize,
+        element: usize,
+        delta: f32,
+        seen: usize,
+    }
+    impl ModuleMapper for Nudge {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let this = self.seen;
+            self.seen += 1;
+            if this != self.index {
+                return param;
+            }
+            let tensor = param.val();
+            let shape = tensor.shape();
+            let mut values = tensor.into_data().try_into_vec::<f32>().unwrap();
+            values[self.element] += self.delta;
+            let device = param.lazy_device();
+            let id = param.id;
+            param.transform_for_load(Tensor::from_data(TensorData::new(values, shape), &device), id)
+        }
+    }
+    model.clone().map(&mut Nudge { index, element, delta, seen: 0 })
+}
+
+fn relative_error(a: &[f32], b: &[f32]) -> f32 {
+    let diff: f32 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f32>().sqrt();
+    let scale: f32 = b.iter().map(|y| y * y).sum::<f32>().sqrt();
+    diff / scale.max(1e-12)
+}
+
+fn network(neuron: NeuronKind, hidden: Vec<usize>, recurrent: Vec<bool>, seed: u64, device: &Device) -> Network {
+    let config =
+        NetworkConfig { neuron, hidden, recurrent, surrogate_slope: 30.0, leak_init: [1.5, 0.5], threshold_init: 0.5 };
+    config.init(3, 2, seed, device)
+}
+
+fn loss(model: &Network, mode: Loop, x: &Tensor<3>, y: &Tensor<3>, pearson: bool) -> Tensor<1> {
+    let config = LossConfig { warmup_steps: 5, huber_delta: 1.0, pearson_weight: if pearson { 0.5 } else { 0.0 } };
+    config.loss(model.forward_with(x.clone(), mode).output, y.clone())
+}
+
+#[test]
+fn fused_kernels_match_the_reference_loss_and_every_gradient() {
+    let device = device();
+    for (seed, neuron, hidden, recurrent, pearson) in [
+        (1, NeuronKind::Spiking, vec![12, 10], vec![false, true], false),
+        (2, NeuronKind::Spiking, vec![9], vec![true], true),
+        (3, NeuronKind::Spiking, vec![7, 8], vec![true, true], true),
+        (4, NeuronKind::Relu, vec![12, 10], vec![false, true], false),
+        (5, NeuronKind::Relu, vec![9], vec![true], true),
+    ] {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let model = network(neuron, hidden, recurrent, seed, &device);
+        // Inputs strong enough that the spiking layers spike often (not a silent network).
+        let x = random_tensor([3, 60, 3], &mut rng, -1.0, 3.0, &device);
+        let y = random_tensor([3, 60, 2], &mut rng, -1.0, 1.0, &device);
+        let slope = SpikeFunction::Surrogate { slope: model.surrogate_slope };
+        let fused = loss(&model, Loop::Fused, &x, &y, pearson);
+        let reference = loss(&model, Loop::Reference(slope), &x, &y, pearson);
+        let (lf, lr) = (fused.clone().into_scalar::<f32>(), reference.clone().into_scalar::<f32>());
+        assert!((lf - lr).abs() <= 1e-5 * lr.abs().max(1.0), "seed {seed}: loss {lf} vs {lr}");
+        let (gf, gr) = (gradients(&model, fused), gradients(&model, reference));
+        let names = parameters(&model);
+        for ((name, _), (a, b)) in names.iter().zip(gf.iter().zip(&gr)) {
+            let error = relative_error(a, b);
+            assert!(error <= 1e-4, "seed {seed} {neuron:?}: gradient of {name} differs by {error:e}");
+            assert!(b.iter().any(|v| *v != 0.0), "seed {seed}: gradient of {name} is all zero");
+        }
+    }
+}
+
+#[test]
+fn reference_gradients_match_finite_differences() {
+    let device = device();
+    for (seed, neuron, spike) in [
+        (7, NeuronKind::Spiking, SpikeFunction::Smooth { sharpness: 3.0 }),
+        (8, NeuronKind::Relu, SpikeFunction::Smooth { sharpness: 3.0 }),
+    ] {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let model = network(neuron, vec![4, 3], vec![false, true], seed, &device);
+        let x = random_tensor([2, 12, 3], &mut rng, -1.0, 2.0, &device);
+        let y = random_tensor([2, 12, 2], &mut rng, -1.0, 1.0, &device);
+        let mode = Loop::Reference(spike);
+        let analytic = gradients(&model, loss(&model, mode, &x, &y, true));
+        let names = parameters(&model);
+        let eps = 1e-2;
+        for (index, ((name, values), grad)) in names.iter().zip(&analytic).enumerate() {
+            for (element, &expected) in grad.iter().enumerate().take(values.len()) {
+                let plus = loss(&nudged(&model, index, element, eps), mode, &x, &y, true).into_scalar::<f32>();
+                let minus = loss(&nudged(&model, index, element, -eps), mode, &x, &y, true).into_scalar::<f32>();
+                let numeric = (plus - minus) / (2.0 * eps);
+                let tolerance = 2e-3 + 2e-2 * numeric.abs();
+                assert!(
+                    (numeric - expected).abs() <= tolerance,
+                    "{neuron:?} {name}[{element}]: autodiff {expected} vs finite difference {numeric}"
+                );
+            }
+        }
+    }
+}
