@@ -101,7 +101,9 @@ impl<B: Backend, const N: usize> Backward<B, N> for LifBackward {
         let grad_spikes = grads.consume::<B>(&ops.node);
         let device = grad_spikes.device();
         let dims = host.dims;
-        let g = kernel::lif_backward(dims, &host.input, &to_host::<B>(grad_spikes), &host.params(), &trace);
+        let input_gradient = ops.parents[0].is_some();
+        let g =
+            kernel::lif_backward(dims, &host.input, &to_host::<B>(grad_spikes), &host.params(), &trace, input_gradient);
         let (n, m) = (dims.neurons, dims.inputs);
         register!(B, ops, grads, &device, 0, g.input, &[dims.batch, dims.steps, m]);
         register!(B, ops, grads, &device, 1, g.input_weight, &[n, m]);

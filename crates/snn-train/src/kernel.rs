@@ -133,11 +133,23 @@ pub enum InputKind {
     Spikes,
 }
 
+/// Spike density above which a dense product beats adding weight rows one spike at a time
+/// (measured on this 2-core machine: the gemm runs ~8× more flops per cycle than the adds).
+const EVENT_DRIVEN_MAX_DENSITY: f32 = 0.12;
+
+/// Whether the rows of `u` are sparse enough for event-driven products.
+fn event_driven(kind: InputKind, u: &[f32]) -> bool {
+    kind == InputKind::Spikes && {
+        let active = u.iter().filter(|v| **v != 0.0).count();
+        (active as f32) <= EVENT_DRIVEN_MAX_DENSITY * u.len() as f32
+    }
+}
+
 /// `x ← W·u` for every row of `u: [rows, inputs]`, with `w_by_input` = `Wᵀ`, `[inputs, neurons]`.
 fn project(kind: InputKind, rows: usize, inputs: usize, neurons: usize, u: &[f32], w_by_input: &[f32], x: &mut [f32]) {
-    match kind {
-        InputKind::Dense => gemm(rows, inputs, neurons, u, w_by_input, false, 0.0, x),
-        InputKind::Spikes => {
+    match event_driven(kind, &u[..rows * inputs]) {
+        false => gemm(rows, inputs, neurons, u, w_by_input, false, 0.0, x),
+        true => {
             x[..rows * neurons].fill(0.0);
             for r in 0..rows {
                 let row = &mut x[r * neurons..(r + 1) * neurons];
@@ -159,10 +171,10 @@ fn project_weight_gradient(
     u: &[f32],
     d_w_by_input: &mut [f32],
 ) {
-    match kind {
+    match event_driven(kind, &u[..rows * inputs]) {
         // dWᵀ[j, k] += Σ_r u[r, j]·δ[r, k]
-        InputKind::Dense => gemm_sum_outer(rows, inputs, neurons, u, delta, d_w_by_input),
-        InputKind::Spikes => {
+        false => gemm_sum_outer(rows, inputs, neurons, u, delta, d_w_by_input),
+        true => {
             for r in 0..rows {
                 let d = &delta[r * neurons..(r + 1) * neurons];
                 for (j, _) in u[r * inputs..(r + 1) * inputs].iter().enumerate().filter(|(_, s)| **s != 0.0) {
@@ -238,26 +250,29 @@ pub fn lif_forward(dims: Dims, input: &[f32], params: &LifParams) -> LifTrace {
             let mut v = vec![0.0_f32; sequences * n];
             let mut s = vec![0.0_f32; sequences * n];
             let mut active: Vec<Vec<usize>> = vec![Vec::with_capacity(n); sequences];
+            let (a_i, a_v, theta) = (&params.current_leak[..n], &params.voltage_leak[..n], &params.threshold[..n]);
             for t in 0..dims.steps {
                 for (b, active) in active.iter_mut().enumerate() {
                     let row = (b * dims.steps + t) * n;
                     let (i, v, s) =
                         (&mut i[b * n..(b + 1) * n], &mut v[b * n..(b + 1) * n], &mut s[b * n..(b + 1) * n]);
-                    for k in 0..n {
-                        i[k] = params.current_leak[k] * i[k] + current[row + k];
+                    let x = &current[row..row + n];
+                    for ((ik, xk), a) in i.iter_mut().zip(x).zip(a_i) {
+                        *ik = a * *ik + xk;
                     }
                     if let Some(r_by_source) = &r_by_source {
                         for &j in active.iter() {
                             add(i, &r_by_source[j * n..(j + 1) * n]);
                         }
                     }
-                    active.clear();
+                    // Branch-free, so that it vectorises.
                     for k in 0..n {
-                        v[k] = params.voltage_leak[k] * v[k] * (1.0 - s[k]) + i[k];
-                        s[k] = if v[k] > params.threshold[k] { 1.0 } else { 0.0 };
-                        if s[k] > 0.0 {
-                            active.push(k);
-                        }
+                        v[k] = a_v[k] * v[k] * (1.0 - s[k]) + i[k];
+                        s[k] = if v[k] > theta[k] { 1.0 } else { 0.0 };
+                    }
+                    if r_by_source.is_some() {
+                        active.clear();
+                        active.extend((0..n).filter(|&k| s[k] > 0.0));
                     }
                     spikes[row..row + n].copy_from_slice(s);
                     voltage[row..row + n].copy_from_slice(v);
@@ -269,14 +284,28 @@ pub fn lif_forward(dims: Dims, input: &[f32], params: &LifParams) -> LifTrace {
 }
 
 /// BPTT of [`lif_forward`], given the layer input and the gradient of the loss with respect
-/// to the spikes.
-pub fn lif_backward(dims: Dims, input: &[f32], grad_spikes: &[f32], params: &LifParams, trace: &LifTrace) -> LifGrads {
+/// to the spikes. The input's own gradient is computed only when `input_gradient` is set
+/// (a network's first layer does not need it).
+pub fn lif_backward(
+    dims: Dims,
+    input: &[f32],
+    grad_spikes: &[f32],
+    params: &LifParams,
+    trace: &LifTrace,
+    input_gradient: bool,
+) -> LifGrads {
     assert_eq!(grad_spikes.len(), dims.len(), "gradient shape");
     let (n, m) = (dims.neurons, dims.inputs);
     let (chunk, input_chunk) = (BATCH_CHUNK * dims.steps * n, BATCH_CHUNK * dims.steps * m);
-    let mut grad_input = vec![0.0_f32; dims.input_len()];
-    let partials: Vec<[Vec<f32>; 5]> = grad_input
-        .par_chunks_mut(input_chunk)
+    let mut grad_input = vec![0.0_f32; if input_gradient { dims.input_len() } else { 0 }];
+    // Without an input gradient there is nothing to write: one empty slice per chunk.
+    let outputs: Vec<&mut [f32]> = if input_gradient {
+        grad_input.chunks_mut(input_chunk).collect()
+    } else {
+        (0..dims.batch.div_ceil(BATCH_CHUNK)).map(|_| <&mut [f32]>::default()).collect()
+    };
+    let partials: Vec<[Vec<f32>; 5]> = outputs
+        .into_par_iter()
         .zip(input.par_chunks(input_chunk))
         .zip(grad_spikes.par_chunks(chunk))
         .zip(trace.spikes.par_chunks(chunk))
@@ -305,27 +334,36 @@ pub fn lif_backward(dims: Dims, input: &[f32], grad_spikes: &[f32], params: &Lif
                 }
                 for b in 0..sequences {
                     let row = (b * dims.steps + t) * n;
-                    let previous = t.checked_sub(1).map(|p| (b * dims.steps + p) * n);
+                    let (v, s) = (&voltage[row..row + n], &spikes[row..row + n]);
+                    let (g, dv_next, di_next) =
+                        (&g[b * n..(b + 1) * n], &mut dv_next[b * n..(b + 1) * n], &mut di_next[b * n..(b + 1) * n]);
+                    let d_current = &mut d_current[row..row + n];
+                    // Branch-free over the neurons, so that it vectorises.
                     for k in 0..n {
-                        let j = b * n + k;
-                        let u = voltage[row + k] - params.threshold[k];
+                        let u = v[k] - params.threshold[k];
                         let surrogate = 1.0 / (1.0 + params.surrogate_slope * u * u);
-                        let dv = g[j] * surrogate + dv_next[j] * params.voltage_leak[k] * (1.0 - spikes[row + k]);
-                        let di = dv + di_next[j] * params.current_leak[k];
-                        d_current[row + k] = di;
-                        d_threshold[k] -= g[j] * surrogate;
-                        if let Some(p) = previous {
-                            d_current_leak[k] += di * current[p + k];
-                            d_voltage_leak[k] += dv * voltage[p + k] * (1.0 - spikes[p + k]);
+                        let dv = g[k] * surrogate + dv_next[k] * params.voltage_leak[k] * (1.0 - s[k]);
+                        let di = dv + di_next[k] * params.current_leak[k];
+                        d_current[k] = di;
+                        d_threshold[k] -= g[k] * surrogate;
+                        dv_next[k] = dv;
+                        di_next[k] = di;
+                    }
+                    if t > 0 {
+                        let p = row - n;
+                        let (i_prev, v_prev, s_prev) = (&current[p..p + n], &voltage[p..p + n], &spikes[p..p + n]);
+                        for k in 0..n {
+                            d_current_leak[k] += di_next[k] * i_prev[k];
+                            d_voltage_leak[k] += dv_next[k] * v_prev[k] * (1.0 - s_prev[k]);
                         }
-                        dv_next[j] = dv;
-                        di_next[j] = di;
                     }
                 }
             }
             let rows = sequences * dims.steps;
             // Through the projection: dL/du = δi·W, dWᵀ += uᵀ·δi.
-            gemm(rows, n, m, &d_current, params.input_weight, false, 0.0, grad_input);
+            if input_gradient {
+                gemm(rows, n, m, &d_current, params.input_weight, false, 0.0, grad_input);
+            }
             let mut d_w_by_input = vec![0.0_f32; m * n];
             project_weight_gradient(params.input_kind, rows, m, n, &d_current, input, &mut d_w_by_input);
             // dRᵀ[j, k] += Σ s[t−1, j]·δi[t, k]: event-driven over the previous step's spikes.
@@ -553,8 +591,8 @@ mod tests {
         assert_eq!(dense.spikes, sparse.spikes);
         let g: Vec<f32> = (0..dims.len()).map(|k| (k as f32).cos()).collect();
         let (a, b) = (
-            lif_backward(dims, &input, &g, &params(InputKind::Dense), &dense),
-            lif_backward(dims, &input, &g, &params(InputKind::Spikes), &sparse),
+            lif_backward(dims, &input, &g, &params(InputKind::Dense), &dense, true),
+            lif_backward(dims, &input, &g, &params(InputKind::Spikes), &sparse, true),
         );
         for (x, y) in a.input_weight.iter().zip(&b.input_weight) {
             assert!((x - y).abs() < 1e-5);

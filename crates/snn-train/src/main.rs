@@ -57,6 +57,7 @@ impl Progress for Bar {
 }
 
 fn main() -> ExitCode {
+    snn_train::keep_large_allocations();
     let cli = Cli::parse();
     let outcome = TrainConfig::load(&cli.config, &cli.overrides).and_then(|resolved| {
         let bar = ProgressBar::new(0).with_style(
