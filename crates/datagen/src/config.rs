@@ -96,17 +96,15 @@ fn apply_override(path: &Path, table: &mut toml::Table, assignment: &str) -> Res
     let value = value["value"].clone();
     let mut parts: Vec<&str> = key.split('.').collect();
     let leaf = parts.pop().unwrap_or_default();
+    // Missing tables and keys are created: a misspelt one is refused afterwards as an
+    // unknown field, like in a file.
     let mut current = table;
     for part in parts {
-        current = match current.get_mut(part) {
-            Some(toml::Value::Table(inner)) => inner,
-            _ => {
-                return Err(Error::key(path, key, format!("no table `{part}` in the config to override")));
-            }
+        let entry = current.entry(part.to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        current = match entry {
+            toml::Value::Table(inner) => inner,
+            _ => return Err(Error::key(path, key, format!("`{part}` is a value, not a table"))),
         };
-    }
-    if !current.contains_key(leaf) {
-        return Err(Error::key(path, key, "no such key in the config to override"));
     }
     current.insert(leaf.to_owned(), value);
     Ok(())

@@ -184,7 +184,9 @@ fn stack_config_errors_name_the_key() {
     }
     let stack = common::config("stack.toml").to_string_lossy().into_owned();
     let e = fails(&["replay", &log, "--stack", &stack, "--set", "pid.kp=1", "--out", &out_arg], &out).stderr;
-    assert!(e.contains("key `pid.kp`: no table `pid`"), "{e}");
+    assert!(e.contains("unknown field `pid`"), "{e}");
+    let e = fails(&["replay", &log, "--stack", &stack, "--set", "sample_rate_hz.x=1", "--out", &out_arg], &out).stderr;
+    assert!(e.contains("key `sample_rate_hz.x`: `sample_rate_hz` is a value, not a table"), "{e}");
     let e = fails(&["replay", &log, "--stack", &stack, "--set", "madgwick.beta=-1", "--out", &out_arg], &out).stderr;
     assert!(e.contains("key `madgwick.beta`: must be finite and ≥ 0"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();

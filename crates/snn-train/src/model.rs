@@ -6,7 +6,7 @@
 //! the controllers are one 130-neuron recurrent layer → 1 or 2 outputs. The time loops run in
 //! the fused kernels; [`Loop::Reference`] runs them op by op instead (tests).
 
-use burn::module::{Module, Param};
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::StdRng;
@@ -264,5 +264,29 @@ impl Network {
     /// Number of trainable values.
     pub fn parameter_count(&self) -> usize {
         self.num_params()
+    }
+
+    /// Every parameter's path (e.g. `layers.1.Spiking.threshold`) and values, in module order.
+    pub fn parameters(&self) -> Vec<(String, Vec<f32>)> {
+        #[derive(Default)]
+        struct Collect {
+            path: Vec<String>,
+            out: Vec<(String, Vec<f32>)>,
+        }
+        impl ModuleVisitor for Collect {
+            fn enter_module(&mut self, name: &str, _container: &str) {
+                self.path.push(name.to_owned());
+            }
+            fn exit_module(&mut self, _name: &str, _container: &str) {
+                self.path.pop();
+            }
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                let values = param.val().into_data().try_into_vec::<f32>().expect("f32 parameters");
+                self.out.push((self.path.join("."), values));
+            }
+        }
+        let mut collect = Collect::default();
+        self.visit(&mut collect);
+        collect.out
     }
 }

@@ -41,7 +41,7 @@ pub struct EpochMetrics {
 /// What a checkpoint records besides the weights and the optimiser state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct RunState {
-    /// The resolved config the run was started with (a resume must match it).
+    /// The run's identity (see [`run_identity`]): a resume must match it.
     config: String,
     /// Epochs completed.
     epochs_done: usize,
@@ -239,7 +239,7 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
     let run_dir = &resolved.run_dir;
     std::fs::create_dir_all(run_dir).map_err(|e| Error::io(run_dir, e))?;
     let checkpoint_path = run_dir.join(CHECKPOINT);
-    let config_text = toml::to_string(c).map_err(|e| Error::file(&resolved.path, format!("cannot serialise: {e}")))?;
+    let config_text = run_identity(resolved)?;
 
     let fresh = c.model.init(inputs, outputs, c.seed, &device);
     let (mut model, mut optim, mut state) = if resume && checkpoint_path.exists() {
@@ -333,6 +333,16 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         progress.epoch_done(&metrics, best);
     }
     Ok(TrainSummary { metrics: state.metrics, best_epoch: state.best_epoch, run_dir: run_dir.clone() })
+}
+
+/// The config as far as it defines the run: everything but what may change on a resume
+/// (more epochs; a lower learning rate or another divergence limit after a divergence).
+fn run_identity(resolved: &Resolved) -> Result<String> {
+    let mut c = resolved.config.clone();
+    c.epochs = 0;
+    c.optimizer.learning_rate = 0.0;
+    c.divergence_factor = 0.0;
+    toml::to_string(&c).map_err(|e| Error::file(&resolved.path, format!("cannot serialise: {e}")))
 }
 
 fn check_windows(resolved: &Resolved, set: &WindowSet, split: &str) -> Result<()> {

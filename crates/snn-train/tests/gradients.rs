@@ -18,29 +18,6 @@ fn random_tensor(shape: [usize; 3], rng: &mut StdRng, low: f32, high: f32, devic
     Tensor::from_data(TensorData::new(values, shape), device)
 }
 
-/// Every parameter's name, shape and values (in visiting order).
-fn parameters(model: &Network) -> Vec<(String, Vec<f32>)> {
-    #[derive(Default)]
-    struct Collect {
-        path: Vec<String>,
-        out: Vec<(String, Vec<f32>)>,
-    }
-    impl ModuleVisitor for Collect {
-        fn enter_module(&mut self, name: &str, _: &str) {
-            self.path.push(name.to_owned());
-        }
-        fn exit_module(&mut self, _: &str, _: &str) {
-            self.path.pop();
-        }
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            self.out.push((self.path.join("."), param.val().into_data().try_into_vec::<f32>().unwrap()));
-        }
-    }
-    let mut collect = Collect::default();
-    model.visit(&mut collect);
-    collect.out
-}
-
 /// Every parameter's gradient of `loss`, in the same order as [`parameters`].
 fn gradients(model: &Network, loss: Tensor<1>) -> Vec<Vec<f32>> {
     struct Grads<'a> {
@@ -124,7 +101,7 @@ fn fused_kernels_match_the_reference_loss_and_every_gradient() {
         let (lf, lr) = (fused.clone().into_scalar::<f32>(), reference.clone().into_scalar::<f32>());
         assert!((lf - lr).abs() <= 1e-5 * lr.abs().max(1.0), "seed {seed}: loss {lf} vs {lr}");
         let (gf, gr) = (gradients(&model, fused), gradients(&model, reference));
-        let names = parameters(&model);
+        let names = model.parameters();
         for ((name, _), (a, b)) in names.iter().zip(gf.iter().zip(&gr)) {
             let error = relative_error(a, b);
             assert!(error <= 1e-4, "seed {seed} {neuron:?}: gradient of {name} differs by {error:e}");
@@ -146,7 +123,7 @@ fn reference_gradients_match_finite_differences() {
         let y = random_tensor([2, 12, 2], &mut rng, -1.0, 1.0, &device);
         let mode = Loop::Reference(spike);
         let analytic = gradients(&model, loss(&model, mode, &x, &y, true));
-        let names = parameters(&model);
+        let names = model.parameters();
         let eps = 1e-2;
         for (index, ((name, values), grad)) in names.iter().zip(&analytic).enumerate() {
             for (element, &expected) in grad.iter().enumerate().take(values.len()) {

@@ -1,0 +1,203 @@
+//! Training runs: determinism, resume after `kill -9`, divergence, bad configs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use snn_train::config::TrainConfig;
+use snn_train::train::{checkpoint_paths, load_weights};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("snn-train-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A quick dataset generated once per test binary into its own folder.
+fn quick_dataset() -> PathBuf {
+    static ONCE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    ONCE.get_or_init(|| {
+        let out = std::env::temp_dir().join(format!("snn-train-test-data-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let config_path = repo().join("configs/datagen-quick.toml");
+        let config = datagen::dataset::DatasetConfig::load(&config_path).unwrap();
+        datagen::dataset::generate(&config_path, &config, &out, &|_, _| {}).unwrap();
+        out
+    })
+    .clone()
+}
+
+/// A config extending the estimator's quick variant, writing to `dir`.
+fn config(dir: &Path, extra: &str) -> PathBuf {
+    let path = dir.join("train.toml");
+    let text = format!(
+        "extends = {:?}\nout = {:?}\n{extra}\n[data]\ndataset = {:?}\n",
+        repo().join("configs/est-quick.toml").to_string_lossy(),
+        dir.join("run").to_string_lossy(),
+        quick_dataset().to_string_lossy()
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn snn_train(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_snn-train")).current_dir(repo()).args(args).output().unwrap()
+}
+
+fn weights(config_path: &Path, checkpoint: &Path) -> Vec<(String, Vec<u32>)> {
+    let resolved = TrainConfig::load(config_path, &[]).unwrap();
+    let model = load_weights(checkpoint, &resolved, &resolved.config.backend.device(false)).unwrap();
+    model
+        .parameters()
+        .into_iter()
+        .map(|(name, values)| (name, values.into_iter().map(f32::to_bits).collect()))
+        .collect()
+}
+
+#[test]
+fn same_config_and_seed_give_bit_identical_weights() {
+    let (a, b) = (scratch("det-a"), scratch("det-b"));
+    let (ca, cb) = (config(&a, ""), config(&b, ""));
+    for c in [&ca, &cb] {
+        let output = snn_train(&["--config", &c.to_string_lossy()]);
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    }
+    let (wa, wb) =
+        (weights(&ca, &checkpoint_paths(&a.join("run")).0), weights(&cb, &checkpoint_paths(&b.join("run")).0));
+    assert!(wa.len() >= 7, "every parameter tensor: {:?}", wa.iter().map(|(n, _)| n).collect::<Vec<_>>());
+    assert!(wa == wb, "two runs of one config differ");
+    // metrics.csv: a header and one row per epoch with finite values.
+    let metrics = std::fs::read_to_string(a.join("run/metrics.csv")).unwrap();
+    let lines: Vec<&str> = metrics.lines().collect();
+    assert_eq!(lines.len(), 3, "{metrics}");
+    assert!(lines[0].starts_with("epoch,train_loss,val_loss,val_rmse_roll_deg"));
+    assert!(lines[1..].iter().all(|l| l.split(',').skip(1).all(|v| v.parse::<f64>().is_ok_and(f64::is_finite))));
+    // Another seed, other weights.
+    let c = scratch("det-c");
+    let cc = config(&c, "seed = 2");
+    assert!(snn_train(&["--config", &cc.to_string_lossy()]).status.success());
+    assert!(weights(&cc, &checkpoint_paths(&c.join("run")).0) != wa);
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_weights() {
+    let dir = scratch("resume");
+    let extra = "epochs = 6\nbatch_size = 2";
+    let path = config(&dir, extra);
+    let metrics = dir.join("run/metrics.csv");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_snn-train"))
+        .current_dir(repo())
+        .args(["--config", &path.to_string_lossy()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while started.elapsed().as_secs() < 60 {
+        let epochs = std::fs::read_to_string(&metrics).map(|m| m.lines().count().saturating_sub(1)).unwrap_or(0);
+        if epochs >= 1 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let done = std::fs::read_to_string(&metrics).unwrap().lines().count() - 1;
+    assert!(done < 6, "the run finished before it was killed; give it more work");
+    let output = snn_train(&["--config", &path.to_string_lossy(), "--resume"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert_eq!(std::fs::read_to_string(&metrics).unwrap().lines().count(), 7);
+
+    let whole = scratch("resume-whole");
+    let whole_path = config(&whole, extra);
+    assert!(snn_train(&["--config", &whole_path.to_string_lossy()]).status.success());
+    assert!(
+        weights(&path, &checkpoint_paths(&dir.join("run")).0)
+            == weights(&whole_path, &checkpoint_paths(&whole.join("run")).0),
+        "resumed after epoch {done}: weights differ from an uninterrupted run"
+    );
+    // Without --resume an existing run is not overwritten.
+    let output = snn_train(&["--config", &path.to_string_lossy()]);
+    assert!(!output.status.success() && String::from_utf8_lossy(&output.stderr).contains("pass --resume"));
+}
+
+#[test]
+fn divergence_stops_the_run_and_keeps_the_last_good_checkpoint() {
+    let dir = scratch("diverge");
+    let path = config(&dir, "epochs = 1");
+    assert!(snn_train(&["--config", &path.to_string_lossy()]).status.success());
+    let checkpoint = checkpoint_paths(&dir.join("run")).0;
+    let good = weights(&path, &checkpoint);
+    let output = snn_train(&[
+        "--config",
+        &path.to_string_lossy(),
+        "--resume",
+        "--set",
+        "epochs=3",
+        "--set",
+        "optimizer.learning_rate=1e6",
+        "--set",
+        "divergence_factor=1.5",
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "a learning rate of 1e6 must diverge");
+    assert!(stderr.contains("training diverged in epoch 2") && stderr.contains("after epoch 1) is kept"), "{stderr}");
+    assert_eq!(weights(&path, &checkpoint), good, "the checkpoint changed");
+}
+
+#[test]
+fn bad_configs_are_refused_before_training() {
+    let dir = scratch("bad");
+    let cases = [
+        ("speed = 3", "unknown field `speed`"),
+        (
+            "[data]\ninputs = [\"gyro_x_dps\", \"gyro_q_dps\", \"gyro_z_dps\", \"acc_x_g\", \"acc_y_g\", \"acc_z_g\"]",
+            "key `data.inputs[1]`: unknown channel \"gyro_q_dps\"",
+        ),
+        ("[data]\ninput_scale = [1.0, 2.0]", "key `data.input_scale`: has 2 values but data.inputs names 6 channels"),
+        (
+            "[data]\nwindow_steps = 5000",
+            "key `data.window_steps`: = 5000 steps is longer than every training flight (the longest has 1000)",
+        ),
+        ("[model]\nrecurrent = [true]", "key `model.recurrent`"),
+        ("epochs = 0", "key `epochs`: must be ≥ 1"),
+    ];
+    for (i, (extra, expected)) in cases.iter().enumerate() {
+        let case = dir.join(format!("case{i}"));
+        std::fs::create_dir_all(&case).unwrap();
+        let path = config(&case, "");
+        // The extra lines go after the generated ones (TOML merges the [data] tables).
+        let text = std::fs::read_to_string(&path)
+            .unwrap()
+            .replace("[data]\n", &format!("{}\n[data]\n", if extra.starts_with('[') { "" } else { extra }));
+        let text = if extra.starts_with("[data]") {
+            text + &extra.replacen("[data]\n", "", 1) + "\n"
+        } else if extra.starts_with('[') {
+            text + extra + "\n"
+        } else {
+            text
+        };
+        std::fs::write(&path, text).unwrap();
+        let output = snn_train(&["--config", &path.to_string_lossy()]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success() && stderr.contains(expected), "{extra:?}: {stderr}");
+        assert!(!case.join("run").exists(), "{extra:?}: a run directory was created");
+    }
+    let missing = dir.join("missing");
+    std::fs::create_dir_all(&missing).unwrap();
+    let path = missing.join("train.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "extends = {:?}\n[data]\ndataset = \"/nonexistent/data\"\n",
+            repo().join("configs/est-quick.toml").to_string_lossy()
+        ),
+    )
+    .unwrap();
+    let stderr = String::from_utf8_lossy(&snn_train(&["--config", &path.to_string_lossy()]).stderr).into_owned();
+    assert!(stderr.contains("key `data.dataset`: /nonexistent/data is not a datagen dataset"), "{stderr}");
+}
