@@ -9,6 +9,9 @@
 //! their weight gradients accumulated); the recurrent projection of the layer's own spikes
 //! likewise. Dense products go through `matrixmultiply`.
 //!
+//! The kernels are compiled twice, for baseline x86-64 and for AVX2, and pick at run time
+//! (no FMA contraction either way, so both give the same bits).
+//!
 //! Layout is batch-major, `[batch, steps, features]`, so that batch elements — independent
 //! through time — run in parallel on fixed chunks stepped in lockstep; partial gradients are
 //! summed in chunk order, so results do not depend on the number of threads.
@@ -227,6 +230,7 @@ pub struct LifGrads {
 }
 
 /// Runs the layer over its `input` (`[batch, steps, inputs]`).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn lif_forward(dims: Dims, input: &[f32], params: &LifParams) -> LifTrace {
     assert_eq!(input.len(), dims.input_len(), "input shape");
     let (n, m) = (dims.neurons, dims.inputs);
@@ -286,6 +290,7 @@ pub fn lif_forward(dims: Dims, input: &[f32], params: &LifParams) -> LifTrace {
 /// BPTT of [`lif_forward`], given the layer input and the gradient of the loss with respect
 /// to the spikes. The input's own gradient is computed only when `input_gradient` is set
 /// (a network's first layer does not need it).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn lif_backward(
     dims: Dims,
     input: &[f32],
@@ -411,6 +416,7 @@ pub fn lif_backward(
 
 /// A bias-free ReLU recurrent layer (the ANN baseline): `h[t] = max(0, W·u[t] + R·h[t−1])`.
 /// Returns `h`, `[batch, steps, neurons]`.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn relu_rnn_forward(dims: Dims, input: &[f32], input_weight: &[f32], recurrent: &[f32]) -> Vec<f32> {
     assert_eq!(input.len(), dims.input_len(), "input shape");
     let (n, m) = (dims.neurons, dims.inputs);
@@ -451,6 +457,7 @@ pub struct RnnGrads {
 }
 
 /// BPTT of [`relu_rnn_forward`].
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn relu_rnn_backward(
     dims: Dims,
     input: &[f32],

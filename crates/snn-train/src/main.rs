@@ -11,17 +11,47 @@ use snn_train::config::TrainConfig;
 use snn_train::train::{EpochMetrics, Progress, train};
 
 #[derive(Parser)]
-#[command(name = "snn-train", version, about = "Train spiking (and ANN baseline) flight networks by BPTT")]
+#[command(
+    name = "snn-train",
+    version,
+    about = "Train spiking (and ANN baseline) flight networks by BPTT",
+    args_conflicts_with_subcommands = true
+)]
 struct Cli {
-    /// Training config.
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    train: TrainArgs,
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Training config (`snn-train --config configs/est.toml` trains it).
     #[arg(long)]
-    config: PathBuf,
+    config: Option<PathBuf>,
     /// Continue the run in the config's `out` directory from its last checkpoint.
     #[arg(long)]
     resume: bool,
     /// Override a config value, e.g. `--set epochs=3`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<String>,
+}
+
+#[derive(clap::Subcommand)]
+enum Command {
+    /// RMSE of a trained network on a split of its dataset and on flight logs.
+    Evaluate {
+        #[arg(long)]
+        config: PathBuf,
+        /// Which checkpoint of the run: `best` or `latest`.
+        #[arg(long, default_value = "best")]
+        checkpoint: String,
+        /// Dataset split to score.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Canonical flight logs to score as well (e.g. imported real logs).
+        logs: Vec<PathBuf>,
+    },
 }
 
 struct Bar {
@@ -59,18 +89,16 @@ impl Progress for Bar {
 fn main() -> ExitCode {
     snn_train::keep_large_allocations();
     let cli = Cli::parse();
-    let outcome = TrainConfig::load(&cli.config, &cli.overrides).and_then(|resolved| {
-        let bar = ProgressBar::new(0).with_style(
-            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches {msg} ({eta} left)")
-                .expect("valid template")
-                .progress_chars("=> "),
-        );
-        let progress = Bar { bar, targets: resolved.config.data.targets.clone() };
-        let summary = train(&resolved, cli.resume, &progress)?;
-        progress.bar.finish_and_clear();
-        println!("{}: best epoch {} → {}", resolved.config.name, summary.best_epoch, summary.run_dir.display());
-        Ok(())
-    });
+    let outcome = match cli.command {
+        Some(Command::Evaluate { config, checkpoint, split, logs }) => evaluate(&config, &checkpoint, &split, &logs),
+        None => match &cli.train.config {
+            Some(config) => run_training(config, cli.train.resume, &cli.train.overrides),
+            None => Err(snn_train::error::Error::file(
+                std::path::Path::new("snn-train"),
+                "give --config <file> to train, or a subcommand (see --help)",
+            )),
+        },
+    };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
         Err(error) => {
@@ -78,4 +106,63 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn evaluate(config: &std::path::Path, checkpoint: &str, split: &str, logs: &[PathBuf]) -> snn_train::error::Result<()> {
+    use datagen::dataset::Split;
+    use snn_train::error::Error;
+    let resolved = TrainConfig::load(config, &[])?;
+    let (latest, best) = snn_train::train::checkpoint_paths(&resolved.run_dir);
+    let path = match checkpoint {
+        "best" => best,
+        "latest" => latest,
+        other => return Err(Error::file(config, format!("--checkpoint must be `best` or `latest`, not {other:?}"))),
+    };
+    let split = match split {
+        "train" => Split::Train,
+        "validation" => Split::Validation,
+        "test" => Split::Test,
+        other => return Err(Error::file(config, format!("--split must be train, validation or test, not {other:?}"))),
+    };
+    let device = resolved.config.backend.device(false);
+    let model = snn_train::train::load_weights(&path, &resolved, &device)?;
+    let targets = &resolved.config.data.targets;
+    let set = resolved.config.data.load(&resolved.path, &resolved.dataset, split)?;
+    let (loss, rmse) = snn_train::train::evaluate(&resolved, &model, &set, &device);
+    println!(
+        "{} ({}), {:?} split, {} windows: loss {loss:.5}",
+        resolved.config.name,
+        path.display(),
+        split,
+        set.windows.len()
+    );
+    let row =
+        |rmse: &[f64]| targets.iter().zip(rmse).map(|(t, r)| format!("{t} {r:.3}")).collect::<Vec<_>>().join(", ");
+    println!("  RMSE: {}", row(&rmse));
+    let flights: Vec<(String, datagen::log::FlightLog)> = logs
+        .iter()
+        .map(|p| Ok((p.display().to_string(), datagen::log::FlightLog::read(p)?)))
+        .collect::<snn_train::error::Result<_>>()?;
+    for (name, result) in snn_train::train::evaluate_flights(&resolved, &model, &flights, &device)? {
+        match result {
+            Some(rmse) => println!("  {name}: RMSE {}", row(&rmse)),
+            None => println!("  {name}: lacks a channel the network needs"),
+        }
+    }
+    Ok(())
+}
+
+fn run_training(config: &std::path::Path, resume: bool, overrides: &[String]) -> snn_train::error::Result<()> {
+    TrainConfig::load(config, overrides).and_then(|resolved| {
+        let bar = ProgressBar::new(0).with_style(
+            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches {msg} ({eta} left)")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        let progress = Bar { bar, targets: resolved.config.data.targets.clone() };
+        let summary = train(&resolved, resume, &progress)?;
+        progress.bar.finish_and_clear();
+        println!("{}: best epoch {} → {}", resolved.config.name, summary.best_epoch, summary.run_dir.display());
+        Ok(())
+    })
 }

@@ -135,6 +135,36 @@ pub fn evaluate(resolved: &Resolved, model: &Network, set: &WindowSet, device: &
     (loss_sum / batches.max(1) as f64, rmse)
 }
 
+/// Per-channel RMSE (physical units, rows after the loss warm-up) of the model over whole
+/// flights, e.g. imported real logs; `None` for a flight without every channel.
+pub fn evaluate_flights(
+    resolved: &Resolved,
+    model: &Network,
+    flights: &[(String, datagen::log::FlightLog)],
+    device: &Device,
+) -> Result<Vec<(String, Option<Vec<f64>>)>> {
+    let c = &resolved.config;
+    let (inputs, targets) = c.data.validate(&resolved.path)?;
+    let model = model.valid();
+    let mut results = Vec::with_capacity(flights.len());
+    for (name, log) in flights {
+        let Some(sequence) = c.data.sequence(log, name, &inputs, &targets) else {
+            results.push((name.clone(), None));
+            continue;
+        };
+        let set = WindowSet {
+            windows: vec![(0, 0)],
+            window_steps: sequence.steps,
+            input_channels: inputs.len(),
+            target_channels: targets.len(),
+            sequences: vec![sequence],
+            skipped_flights: 0,
+        };
+        results.push((name.clone(), Some(evaluate(resolved, &model, &set, device).1)));
+    }
+    Ok(results)
+}
+
 fn optimizer(resolved: &Resolved) -> ModuleOptimizer {
     let o = &resolved.config.optimizer;
     AdamConfig::new().with_beta_1(o.beta_1).with_beta_2(o.beta_2).with_epsilon(o.epsilon).init()

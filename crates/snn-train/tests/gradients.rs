@@ -111,6 +111,26 @@ fn fused_kernels_match_the_reference_loss_and_every_gradient() {
 }
 
 #[test]
+fn the_ndarray_backend_gives_the_same_loss_and_gradients() {
+    #[allow(deprecated)]
+    let ndarray = Device::ndarray().autodiff();
+    let flex = device();
+    let mut results = Vec::new();
+    for device in [&flex, &ndarray] {
+        let mut rng = StdRng::seed_from_u64(21);
+        let model = network(NeuronKind::Spiking, vec![12, 10], vec![false, true], 21, device);
+        let x = random_tensor([3, 40, 3], &mut rng, -1.0, 3.0, device);
+        let y = random_tensor([3, 40, 2], &mut rng, -1.0, 1.0, device);
+        let value = loss(&model, Loop::Fused, &x, &y, true);
+        results.push((value.clone().into_scalar::<f32>(), gradients(&model, value)));
+    }
+    assert!((results[0].0 - results[1].0).abs() <= 1e-5, "loss {} vs {}", results[0].0, results[1].0);
+    for (a, b) in results[0].1.iter().zip(&results[1].1) {
+        assert!(relative_error(a, b) <= 1e-4);
+    }
+}
+
+#[test]
 fn reference_gradients_match_finite_differences() {
     let device = device();
     for (seed, neuron, spike) in [
