@@ -11,7 +11,12 @@
 #![no_std]
 #![forbid(unsafe_code)]
 
+#[cfg(feature = "alloc")]
+extern crate alloc;
+
 pub mod angle;
+pub mod artifact;
+pub mod cascade;
 pub mod cpg;
 pub mod flight;
 pub mod gyro_bias;
@@ -20,4 +25,6 @@ pub mod mounting;
 pub mod pid;
 pub mod pwm;
 pub mod rls;
+pub mod runtime;
 pub mod stack;
+pub mod yaw;

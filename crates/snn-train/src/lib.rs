@@ -16,6 +16,7 @@ pub fn keep_large_allocations() {
 pub mod config;
 pub mod dataset;
 pub mod error;
+pub mod export;
 pub mod fused;
 pub mod kernel;
 pub mod loss;

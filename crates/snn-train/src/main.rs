@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use snn_train::config::TrainConfig;
-use snn_train::train::{EpochMetrics, Progress, train};
+use snn_train::train::{EpochMetrics, Progress, Which, train};
 
 #[derive(Parser)]
 #[command(
@@ -39,6 +39,28 @@ struct TrainArgs {
 
 #[derive(clap::Subcommand)]
 enum Command {
+    /// Export trained networks to an snn-infer artifact, with a parity vector, and check every
+    /// runtime against the trained model.
+    Export {
+        /// Training config of the estimator.
+        #[arg(long)]
+        estimator: PathBuf,
+        /// Training config of the controller (a cascade); omit to export the estimator alone.
+        #[arg(long)]
+        controller: Option<PathBuf>,
+        /// Which checkpoint of each run: `best` or `latest`.
+        #[arg(long, default_value = "best")]
+        checkpoint: String,
+        /// Flight for the parity vector (default: the first suitable test flight).
+        #[arg(long)]
+        flight: Option<PathBuf>,
+        /// Baseline stack config (CPG, servos, rate) for the end-to-end cascade check.
+        #[arg(long, default_value = "configs/stack.toml")]
+        stack: PathBuf,
+        /// The artifact to write; the parity vector goes beside it (`.parity.csv`).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// RMSE of a trained network on a split of its dataset and on flight logs.
     Evaluate {
         #[arg(long)]
@@ -91,6 +113,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match cli.command {
         Some(Command::Evaluate { config, checkpoint, split, logs }) => evaluate(&config, &checkpoint, &split, &logs),
+        Some(Command::Export { estimator, controller, checkpoint, flight, stack, out }) => {
+            export(&estimator, controller.as_deref(), &checkpoint, flight.as_deref(), &stack, &out)
+        }
         None => match &cli.train.config {
             Some(config) => run_training(config, cli.train.resume, &cli.train.overrides),
             None => Err(snn_train::error::Error::file(
@@ -108,16 +133,59 @@ fn main() -> ExitCode {
     }
 }
 
+fn which(config: &std::path::Path, checkpoint: &str) -> snn_train::error::Result<Which> {
+    match checkpoint {
+        "best" => Ok(Which::Best),
+        "latest" => Ok(Which::Latest),
+        other => Err(snn_train::error::Error::file(
+            config,
+            format!("--checkpoint must be `best` or `latest`, not {other:?}"),
+        )),
+    }
+}
+
+fn export(
+    estimator: &std::path::Path,
+    controller: Option<&std::path::Path>,
+    checkpoint: &str,
+    flight: Option<&std::path::Path>,
+    stack: &std::path::Path,
+    out: &std::path::Path,
+) -> snn_train::error::Result<()> {
+    let which = which(estimator, checkpoint)?;
+    let estimator = TrainConfig::load(estimator, &[])?;
+    let controller = controller.map(|c| TrainConfig::load(c, &[])).transpose()?;
+    let stack_config: snn_infer::stack::StackConfig = datagen::config::load(stack, &[])?;
+    let report = snn_train::export::export(&estimator, controller.as_ref(), which, out, flight, &stack_config)?;
+    println!(
+        "{} ({} bytes) and its parity vector {} ({} steps of {})",
+        report.artifact.display(),
+        report.artifact_bytes,
+        report.parity.display(),
+        report.results.first().map_or(0, |r| r.steps),
+        report.flight
+    );
+    println!("  {:<18} {:<11} {:>22} {:>22}", "runtime", "network", "max |error| (scaled)", "spike-count mismatches");
+    for r in &report.results {
+        println!("  {:<18} {:<11} {:>22.3e} {:>22}", r.runtime, r.network, r.max_error_scaled, r.spike_mismatch_steps);
+    }
+    if report.passes() {
+        println!("parity: every runtime within {:e} of the trained model", snn_train::export::PARITY_TOLERANCE);
+        Ok(())
+    } else {
+        Err(snn_train::error::Error::file(
+            &report.artifact,
+            "parity check failed (table above): a runtime does not compute what the trained model computes",
+        ))
+    }
+}
+
 fn evaluate(config: &std::path::Path, checkpoint: &str, split: &str, logs: &[PathBuf]) -> snn_train::error::Result<()> {
     use datagen::dataset::Split;
     use snn_train::error::Error;
+    let which = which(config, checkpoint)?;
     let resolved = TrainConfig::load(config, &[])?;
-    let (latest, best) = snn_train::train::checkpoint_paths(&resolved.run_dir);
-    let path = match checkpoint {
-        "best" => best,
-        "latest" => latest,
-        other => return Err(Error::file(config, format!("--checkpoint must be `best` or `latest`, not {other:?}"))),
-    };
+    let path = snn_train::train::checkpoint_path(&resolved.run_dir, which);
     let split = match split {
         "train" => Split::Train,
         "validation" => Split::Validation,

@@ -395,3 +395,21 @@ fn check_windows(resolved: &Resolved, set: &WindowSet, split: &str) -> Result<()
 pub fn checkpoint_paths(run_dir: &Path) -> (PathBuf, PathBuf) {
     (run_dir.join(CHECKPOINT), run_dir.join(BEST))
 }
+
+/// Which checkpoint of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    /// Lowest validation loss.
+    Best,
+    /// After the last completed epoch.
+    Latest,
+}
+
+/// The file of a run's checkpoint.
+pub fn checkpoint_path(run_dir: &Path, which: Which) -> PathBuf {
+    let (latest, best) = checkpoint_paths(run_dir);
+    match which {
+        Which::Best => best,
+        Which::Latest => latest,
+    }
+}

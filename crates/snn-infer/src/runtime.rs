@@ -1,0 +1,599 @@
+//! The network runtimes: dense SNN, event-driven SNN and dense ANN, one interface.
+//!
+//! Weights stay in the artifact (flash); a runtime holds only the neuron state, in a
+//! storage whose size — hidden neurons over all layers — is checked against the artifact
+//! once, at construction: fixed arrays ([`LifArrays`], [`AnnArrays`], sized by a const
+//! generic) onboard, vectors on the host (`alloc` feature). Inputs and outputs are
+//! physical: the runtime applies `c_x` and divides by `c_y`.
+//!
+//! Both SNN runtimes add the same weights in the same order (sources ascending): the dense
+//! one multiplies every source by its 0/1 spike, the event-driven one adds only the rows of
+//! the sources that spiked, so they compute the same values (a skipped row contributes an
+//! exact zero). Real-valued inputs (the network's own input) are projected densely by both.
+
+use crate::artifact::{ArtifactError, Layer, MAX_LAYERS, Network, NeuronKind};
+
+/// Inputs and outputs a network may have (the artifact parser enforces it).
+pub const MAX_IO: usize = 64;
+
+/// What every runtime does.
+pub trait NetworkRuntime {
+    /// One step: physical `input` (as many as the network has) → physical `output`.
+    fn step(&mut self, input: &[f32], output: &mut [f32]);
+    /// Back to the initial (all-zero) state.
+    fn reset(&mut self);
+    /// Spikes (or, for ReLU layers, active units) of each hidden layer at the last step.
+    fn activity(&self, layer: usize) -> usize;
+}
+
+fn scale_input<'b>(network: &Network<'_>, input: &[f32], scaled: &'b mut [f32; MAX_IO]) -> &'b [f32] {
+    let n = network.inputs();
+    for ((s, x), c) in scaled[..n].iter_mut().zip(input).zip(network.input_scale) {
+        *s = x * c;
+    }
+    &scaled[..n]
+}
+
+fn unscale_output(network: &Network<'_>, output: &mut [f32]) {
+    for (y, c) in output.iter_mut().zip(network.output_scale) {
+        *y /= c;
+    }
+}
+
+/// `acc += u · row` for every source `j` with weight row `rows[j]`.
+#[inline(always)]
+fn add_rows_dense(acc: &mut [f32], sources: &[f32], rows: &[f32]) {
+    let n = acc.len();
+    for (u, row) in sources.iter().zip(rows.chunks_exact(n)) {
+        for (a, w) in acc.iter_mut().zip(row) {
+            *a += u * w;
+        }
+    }
+}
+
+/// `acc += row` for every listed source.
+#[inline(always)]
+fn add_rows_listed(acc: &mut [f32], active: &[u16], rows: &[f32]) {
+    let n = acc.len();
+    for &j in active {
+        let start = j as usize * n;
+        if let Some(row) = rows.get(start..start + n) {
+            for (a, w) in acc.iter_mut().zip(row) {
+                *a += w;
+            }
+        }
+    }
+}
+
+fn check_size(network: &Network<'_>, kind: NeuronKind, n: usize) -> Result<(), ArtifactError> {
+    if network.kind != kind {
+        return Err(ArtifactError::Malformed("network kind for this runtime"));
+    }
+    if network.hidden_neurons() != n {
+        return Err(ArtifactError::SizeMismatch { expected: n, found: network.hidden_neurons() });
+    }
+    Ok(())
+}
+
+/// Where a spiking runtime keeps the state of its hidden neurons.
+pub trait LifStorage {
+    /// Hidden neurons it holds.
+    fn neurons(&self) -> usize;
+    /// `(current, voltage, spikes as 0.0/1.0, active indices)`, each `neurons()` long.
+    fn parts(&mut self) -> (&mut [f32], &mut [f32], &mut [f32], &mut [u16]);
+}
+
+/// Fixed-size LIF state for `N` hidden neurons (no allocation).
+#[derive(Debug, Clone)]
+pub struct LifArrays<const N: usize> {
+    current: [f32; N],
+    voltage: [f32; N],
+    spikes: [f32; N],
+    active: [u16; N],
+}
+
+impl<const N: usize> LifArrays<N> {
+    pub const fn new() -> Self {
+        LifArrays { current: [0.0; N], voltage: [0.0; N], spikes: [0.0; N], active: [0; N] }
+    }
+}
+
+impl<const N: usize> Default for LifArrays<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const N: usize> LifStorage for LifArrays<N> {
+    fn neurons(&self) -> usize {
+        N
+    }
+    fn parts(&mut self) -> (&mut [f32], &mut [f32], &mut [f32], &mut [u16]) {
+        (&mut self.current, &mut self.voltage, &mut self.spikes, &mut self.active)
+    }
+}
+
+/// Heap-allocated LIF state (host tools).
+#[cfg(feature = "alloc")]
+#[derive(Debug, Clone)]
+pub struct LifVecs {
+    current: alloc::vec::Vec<f32>,
+    voltage: alloc::vec::Vec<f32>,
+    spikes: alloc::vec::Vec<f32>,
+    active: alloc::vec::Vec<u16>,
+}
+
+#[cfg(feature = "alloc")]
+impl LifVecs {
+    pub fn new(neurons: usize) -> Self {
+        use alloc::vec;
+        LifVecs {
+            current: vec![0.0; neurons],
+            voltage: vec![0.0; neurons],
+            spikes: vec![0.0; neurons],
+            active: vec![0; neurons],
+        }
+    }
+}
+
+#[cfg(feature = "alloc")]
+impl LifStorage for LifVecs {
+    fn neurons(&self) -> usize {
+        self.current.len()
+    }
+    fn parts(&mut self) -> (&mut [f32], &mut [f32], &mut [f32], &mut [u16]) {
+        (&mut self.current, &mut self.voltage, &mut self.spikes, &mut self.active)
+    }
+}
+
+/// How a spiking runtime adds spike-driven rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Drive {
+    Dense,
+    Event,
+}
+
+/// The LIF update of one layer after its input and recurrent currents are in `current`.
+#[inline(always)]
+fn fire(layer: &Layer<'_>, current: &[f32], voltage: &mut [f32], spikes: &mut [f32], active: &mut [u16]) -> usize {
+    let mut count = 0;
+    for k in 0..layer.neurons {
+        voltage[k] = layer.voltage_leak[k] * voltage[k] * (1.0 - spikes[k]) + current[k];
+        let spike = voltage[k] > layer.threshold[k];
+        spikes[k] = if spike { 1.0 } else { 0.0 };
+        if spike {
+            active[count] = k as u16;
+            count += 1;
+        }
+    }
+    count
+}
+
+fn spiking_step<S: LifStorage>(
+    network: &Network<'_>,
+    storage: &mut S,
+    active_len: &mut [usize; MAX_LAYERS],
+    drive: Drive,
+    input: &[f32],
+    output: &mut [f32],
+) {
+    let mut scaled = [0.0_f32; MAX_IO];
+    let x = scale_input(network, input, &mut scaled);
+    let (current, voltage, spikes, active) = storage.parts();
+    let mut base = 0;
+    let mut previous: Option<(usize, usize)> = None; // (base, neurons) of the layer below
+    for (index, layer) in network.layers().iter().enumerate() {
+        let n = layer.neurons;
+        let range = base..base + n;
+        // Leak, then the input projection: dense for real-valued input, by spike otherwise.
+        for (i, a) in current[range.clone()].iter_mut().zip(layer.current_leak) {
+            *i *= a;
+        }
+        match (previous, drive) {
+            (None, _) => add_rows_dense(&mut current[range.clone()], x, layer.input_by_source),
+            (Some((below, below_n)), Drive::Dense) => {
+                add_rows_dense(&mut current[range.clone()], &spikes[below..below + below_n], layer.input_by_source)
+            }
+            (Some((below, _)), Drive::Event) => {
+                let listed = &active[below..below + active_len[index - 1]];
+                add_rows_listed(&mut current[range.clone()], listed, layer.input_by_source)
+            }
+        }
+        // The layer's own spikes of the previous step, through R.
+        if let Some(recurrent) = layer.recurrent_by_source {
+            match drive {
+                Drive::Dense => add_rows_dense(&mut current[range.clone()], &spikes[range.clone()], recurrent),
+                Drive::Event => {
+                    add_rows_listed(&mut current[range.clone()], &active[base..base + active_len[index]], recurrent)
+                }
+            }
+        }
+        active_len[index] = fire(
+            layer,
+            &current[range.clone()],
+            &mut voltage[range.clone()],
+            &mut spikes[range.clone()],
+            &mut active[range],
+        );
+        previous = Some((base, n));
+        base += n;
+    }
+    // Readout of the last layer's spikes.
+    let (last_base, last_n) = previous.unwrap_or((0, 0));
+    let y = &mut output[..network.outputs()];
+    y.fill(0.0);
+    match drive {
+        Drive::Dense => add_rows_dense(y, &spikes[last_base..last_base + last_n], network.readout_by_source),
+        Drive::Event => {
+            let last = network.layers().len() - 1;
+            add_rows_listed(y, &active[last_base..last_base + active_len[last]], network.readout_by_source)
+        }
+    }
+    unscale_output(network, y);
+}
+
+fn reset_lif<S: LifStorage>(storage: &mut S, active_len: &mut [usize; MAX_LAYERS]) {
+    let (current, voltage, spikes, active) = storage.parts();
+    current.fill(0.0);
+    voltage.fill(0.0);
+    spikes.fill(0.0);
+    active.fill(0);
+    *active_len = [0; MAX_LAYERS];
+}
+
+macro_rules! spiking_runtime {
+    ($(#[$doc:meta])* $name:ident, $drive:expr) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone)]
+        pub struct $name<'a, S> {
+            network: Network<'a>,
+            storage: S,
+            active_len: [usize; MAX_LAYERS],
+        }
+
+        impl<'a, S: LifStorage> $name<'a, S> {
+            /// Fails if `network` is not spiking or `storage` does not hold its hidden neurons.
+            pub fn new(network: Network<'a>, mut storage: S) -> Result<Self, ArtifactError> {
+                check_size(&network, NeuronKind::Spiking, storage.neurons())?;
+                let mut active_len = [0; MAX_LAYERS];
+                reset_lif(&mut storage, &mut active_len);
+                Ok($name { network, storage, active_len })
+            }
+        }
+
+        impl<S: LifStorage> NetworkRuntime for $name<'_, S> {
+            fn step(&mut self, input: &[f32], output: &mut [f32]) {
+                spiking_step(&self.network, &mut self.storage, &mut self.active_len, $drive, input, output);
+            }
+
+            fn reset(&mut self) {
+                reset_lif(&mut self.storage, &mut self.active_len);
+            }
+
+            fn activity(&self, layer: usize) -> usize {
+                self.active_len.get(layer).copied().unwrap_or(0)
+            }
+        }
+    };
+}
+
+spiking_runtime!(
+    /// The dense SNN runtime: every weight every step.
+    DenseSnn,
+    Drive::Dense
+);
+
+spiking_runtime!(
+    /// The event-driven SNN runtime: spike-driven projections add only the weight rows of
+    /// the neurons that spiked.
+    EventSnn,
+    Drive::Event
+);
+
+/// Where the ANN runtime keeps its hidden values: `(hidden, pre-activations)`.
+pub trait AnnStorage {
+    /// Hidden units it holds.
+    fn units(&self) -> usize;
+    fn parts(&mut self) -> (&mut [f32], &mut [f32]);
+    fn hidden(&self) -> &[f32];
+}
+
+/// Fixed-size ANN state for `N` hidden units.
+#[derive(Debug, Clone)]
+pub struct AnnArrays<const N: usize> {
+    hidden: [f32; N],
+    pre: [f32; N],
+}
+
+impl<const N: usize> AnnArrays<N> {
+    pub const fn new() -> Self {
+        AnnArrays { hidden: [0.0; N], pre: [0.0; N] }
+    }
+}
+
+impl<const N: usize> Default for AnnArrays<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const N: usize> AnnStorage for AnnArrays<N> {
+    fn units(&self) -> usize {
+        N
+    }
+    fn parts(&mut self) -> (&mut [f32], &mut [f32]) {
+        (&mut self.hidden, &mut self.pre)
+    }
+    fn hidden(&self) -> &[f32] {
+        &self.hidden
+    }
+}
+
+/// Heap-allocated ANN state (host tools).
+#[cfg(feature = "alloc")]
+#[derive(Debug, Clone)]
+pub struct AnnVecs {
+    hidden: alloc::vec::Vec<f32>,
+    pre: alloc::vec::Vec<f32>,
+}
+
+#[cfg(feature = "alloc")]
+impl AnnVecs {
+    pub fn new(units: usize) -> Self {
+        AnnVecs { hidden: alloc::vec![0.0; units], pre: alloc::vec![0.0; units] }
+    }
+}
+
+#[cfg(feature = "alloc")]
+impl AnnStorage for AnnVecs {
+    fn units(&self) -> usize {
+        self.hidden.len()
+    }
+    fn parts(&mut self) -> (&mut [f32], &mut [f32]) {
+        (&mut self.hidden, &mut self.pre)
+    }
+    fn hidden(&self) -> &[f32] {
+        &self.hidden
+    }
+}
+
+/// The dense ANN runtime (bias-free ReLU units).
+#[derive(Debug, Clone)]
+pub struct DenseAnn<'a, S> {
+    network: Network<'a>,
+    storage: S,
+}
+
+impl<'a, S: AnnStorage> DenseAnn<'a, S> {
+    /// Fails if `network` is not ReLU or `storage` does not hold its hidden units.
+    pub fn new(network: Network<'a>, mut storage: S) -> Result<Self, ArtifactError> {
+        check_size(&network, NeuronKind::Relu, storage.units())?;
+        storage.parts().0.fill(0.0);
+        Ok(DenseAnn { network, storage })
+    }
+}
+
+impl<S: AnnStorage> NetworkRuntime for DenseAnn<'_, S> {
+    fn step(&mut self, input: &[f32], output: &mut [f32]) {
+        let network = &self.network;
+        let mut scaled = [0.0_f32; MAX_IO];
+        let x = scale_input(network, input, &mut scaled);
+        // The recurrence needs the previous values while the new ones are summed: the
+        // pre-activations go to their own buffer.
+        let (hidden, pre) = self.storage.parts();
+        let mut base = 0;
+        let mut previous: Option<(usize, usize)> = None;
+        for layer in network.layers() {
+            let n = layer.neurons;
+            let pre = &mut pre[base..base + n];
+            pre.fill(0.0);
+            match previous {
+                None => add_rows_dense(pre, x, layer.input_by_source),
+                Some((below, below_n)) => add_rows_dense(pre, &hidden[below..below + below_n], layer.input_by_source),
+            }
+            if let Some(recurrent) = layer.recurrent_by_source {
+                add_rows_dense(pre, &hidden[base..base + n], recurrent);
+            }
+            for (h, p) in hidden[base..base + n].iter_mut().zip(pre.iter()) {
+                *h = p.max(0.0);
+            }
+            previous = Some((base, n));
+            base += n;
+        }
+        let (last_base, last_n) = previous.unwrap_or((0, 0));
+        let y = &mut output[..network.outputs()];
+        y.fill(0.0);
+        add_rows_dense(y, &hidden[last_base..last_base + last_n], network.readout_by_source);
+        unscale_output(network, y);
+    }
+
+    fn reset(&mut self) {
+        self.storage.parts().0.fill(0.0);
+    }
+
+    fn activity(&self, layer: usize) -> usize {
+        let mut base = 0;
+        for (index, l) in self.network.layers().iter().enumerate() {
+            if index == layer {
+                return self.storage.hidden()[base..base + l.neurons].iter().filter(|h| **h > 0.0).count();
+            }
+            base += l.neurons;
+        }
+        0
+    }
+}
+
+#[cfg(all(test, feature = "alloc"))]
+mod tests {
+    use alloc::vec;
+    use alloc::vec::Vec;
+
+    use super::*;
+    use crate::artifact::{Artifact, ArtifactError, Channel, LayerSpec, NetworkSpec, build};
+
+    /// One input → 2 recurrent LIF neurons → 1 output, every constant by hand.
+    fn tiny(kind: NeuronKind) -> NetworkSpec {
+        let spiking = kind == NeuronKind::Spiking;
+        NetworkSpec {
+            kind,
+            input_channels: vec![Channel::GyroX],
+            output_channels: vec![Channel::Roll],
+            input_scale: vec![0.5],
+            output_scale: vec![2.0],
+            layers: vec![LayerSpec {
+                neurons: 2,
+                // W = [[1], [0.5]] by source: the one input's row [1, 0.5].
+                input_by_source: vec![1.0, 0.5],
+                // R: neuron 0 drives neuron 1 with 0.8 (row of source 0 = [0, 0.8]).
+                recurrent_by_source: Some(vec![0.0, 0.8, 0.0, 0.0]),
+                current_leak: if spiking { vec![0.5, 0.5] } else { vec![] },
+                voltage_leak: if spiking { vec![0.5, 0.5] } else { vec![] },
+                threshold: if spiking { vec![1.0, 1.0] } else { vec![] },
+            }],
+            // Readout y = 1·s0 + 3·s1, by source.
+            readout_by_source: vec![1.0, 3.0],
+        }
+    }
+
+    fn aligned(bytes: &[u8]) -> Vec<u32> {
+        bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect()
+    }
+
+    fn as_bytes(words: &[u32]) -> &[u8] {
+        bytemuck::cast_slice(words)
+    }
+
+    #[test]
+    fn lif_runtimes_hand_computed() {
+        let words = aligned(&build(&[tiny(NeuronKind::Spiking)]));
+        let artifact = Artifact::parse(as_bytes(&words)).unwrap();
+        let network = artifact.estimator().unwrap();
+        let mut dense = DenseSnn::new(network, LifArrays::<2>::new()).unwrap();
+        let mut event = EventSnn::new(network, LifArrays::<2>::new()).unwrap();
+        // Input 1.2 → scaled 0.6 each step. Neuron 0: i = 0.6, 0.9, 1.05; v = 0.6, 1.2 → spike,
+        // 1.05 → spike. Neuron 1 (input 0.3): i = 0.3, 0.45, 0.525 + 0.8 (s0 of step 1)
+        // = 1.325; v = 0.3, 0.6, 1.625 → spike at step 2. Output (1·s0 + 3·s1) / 2.
+        let expected = [0.0, 0.5, 2.0];
+        for want in expected {
+            let (mut a, mut b) = ([0.0_f32], [0.0_f32]);
+            dense.step(&[1.2], &mut a);
+            event.step(&[1.2], &mut b);
+            assert_eq!(a, b);
+            assert!((a[0] - want).abs() < 1e-6, "{} vs {want}", a[0]);
+        }
+        assert_eq!((event.activity(0), dense.activity(0)), (2, 2));
+        dense.reset();
+        let mut y = [9.0_f32];
+        dense.step(&[1.2], &mut y);
+        assert_eq!(y, [0.0]);
+    }
+
+    #[test]
+    fn ann_runtime_hand_computed() {
+        let words = aligned(&build(&[tiny(NeuronKind::Relu)]));
+        let network = Artifact::parse(as_bytes(&words)).unwrap().estimator().unwrap();
+        let mut ann = DenseAnn::new(network, AnnArrays::<2>::new()).unwrap();
+        // Step 1: h = relu([0.6, 0.3]); y = (0.6 + 0.9) / 2 = 0.75.
+        // Step 2: h = [0.6, 0.3 + 0.8·0.6 = 0.78]; y = (0.6 + 2.34) / 2 = 1.47.
+        let mut y = [0.0_f32];
+        ann.step(&[1.2], &mut y);
+        assert!((y[0] - 0.75).abs() < 1e-6);
+        ann.step(&[1.2], &mut y);
+        assert!((y[0] - 1.47).abs() < 1e-5, "{}", y[0]);
+    }
+
+    #[test]
+    fn bad_artifacts_are_refused_at_construction() {
+        let bytes = build(&[tiny(NeuronKind::Spiking)]);
+        let words = aligned(&bytes);
+        let good = as_bytes(&words);
+        // Sizes that disagree with the runtime.
+        let network = Artifact::parse(good).unwrap().estimator().unwrap();
+        assert_eq!(
+            DenseSnn::new(network, LifArrays::<3>::new()).err(),
+            Some(ArtifactError::SizeMismatch { expected: 3, found: 2 })
+        );
+        assert!(DenseAnn::new(network, AnnArrays::<2>::new()).is_err(), "a spiking network is not an ANN");
+        // Corrupted: any flipped bit.
+        let mut corrupted = words.clone();
+        corrupted[12] ^= 0x10;
+        assert_eq!(Artifact::parse(as_bytes(&corrupted)).err(), Some(ArtifactError::Corrupted));
+        // Truncated.
+        assert_eq!(Artifact::parse(&good[..good.len() - 4]).err(), Some(ArtifactError::Truncated));
+        assert_eq!(Artifact::parse(&good[..16]).err(), Some(ArtifactError::Truncated));
+        // Misaligned in memory.
+        let mut shifted = vec![0u8; good.len() + 4];
+        let start = (1..4).find(|&o| shifted[o..].as_ptr().align_offset(4) != 0).unwrap();
+        shifted[start..start + good.len()].copy_from_slice(good);
+        assert_eq!(Artifact::parse(&shifted[start..start + good.len()]).err(), Some(ArtifactError::Misaligned));
+        // Another version, another magic.
+        let mut version = words.clone();
+        version[2] = 99;
+        assert_eq!(Artifact::parse(as_bytes(&version)).err(), Some(ArtifactError::UnsupportedVersion(99)));
+        let mut magic = words.clone();
+        magic[0] = 0;
+        assert_eq!(Artifact::parse(as_bytes(&magic)).err(), Some(ArtifactError::BadMagic));
+        // A non-finite weight, with a valid checksum.
+        let mut spec = tiny(NeuronKind::Spiking);
+        spec.layers[0].input_by_source[1] = f32::NAN;
+        let words = aligned(&build(&[spec]));
+        assert_eq!(Artifact::parse(as_bytes(&words)).err(), Some(ArtifactError::NonFinite));
+    }
+
+    /// A pseudo-random two-layer spiking network (the second layer recurrent).
+    fn random_network(seed: u32) -> NetworkSpec {
+        let mut state = seed;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            (state as f32 / u32::MAX as f32) * 2.0 - 1.0
+        };
+        let mut values =
+            |n: usize, scale: f32, offset: f32| (0..n).map(|_| next() * scale + offset).collect::<Vec<f32>>();
+        let layer =
+            |fan_in: usize, n: usize, recurrent: bool, values: &mut dyn FnMut(usize, f32, f32) -> Vec<f32>| LayerSpec {
+                neurons: n,
+                input_by_source: values(fan_in * n, 0.8, 0.1),
+                recurrent_by_source: recurrent.then(|| values(n * n, 0.4, 0.0)),
+                current_leak: values(n, 0.1, 0.85),
+                voltage_leak: values(n, 0.1, 0.85),
+                threshold: values(n, 0.2, 1.0),
+            };
+        let first = layer(3, 12, false, &mut values);
+        let second = layer(12, 9, true, &mut values);
+        NetworkSpec {
+            kind: NeuronKind::Spiking,
+            input_channels: vec![Channel::GyroX, Channel::GyroY, Channel::GyroZ],
+            output_channels: vec![Channel::Roll, Channel::Pitch],
+            input_scale: vec![1.0, 0.5, 2.0],
+            output_scale: vec![0.25, 4.0],
+            layers: vec![first, second],
+            readout_by_source: values(9 * 2, 1.0, 0.0),
+        }
+    }
+
+    #[test]
+    fn dense_and_event_driven_agree_exactly() {
+        for seed in [1, 7, 99] {
+            let words = aligned(&build(&[random_network(seed)]));
+            let network = Artifact::parse(as_bytes(&words)).unwrap().estimator().unwrap();
+            let (mut dense, mut event) = (
+                DenseSnn::new(network, LifVecs::new(21)).unwrap(),
+                EventSnn::new(network, LifArrays::<21>::new()).unwrap(),
+            );
+            let mut spikes = 0;
+            for t in 0..500 {
+                let phase = t as f32 * 0.1;
+                let input = [libm::sinf(phase) * 1.5 + 0.5, libm::cosf(phase * 0.7), 0.3];
+                let (mut a, mut b) = ([0.0_f32; 2], [0.0_f32; 2]);
+                dense.step(&input, &mut a);
+                event.step(&input, &mut b);
+                assert_eq!(a, b, "seed {seed} step {t}");
+                assert_eq!((dense.activity(0), dense.activity(1)), (event.activity(0), event.activity(1)));
+                spikes += event.activity(1);
+            }
+            assert!(spikes > 100, "seed {seed}: the test network must spike ({spikes})");
+        }
+    }
+}

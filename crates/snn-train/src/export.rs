@@ -1,0 +1,480 @@
+//! `snn-train export`: trained networks → the snn-infer artifact, plus a parity vector, and
+//! the proof that every runtime computes what the trained network computes.
+//!
+//! The artifact ([`snn_infer::artifact`]) holds full-precision weights (f32 bits, so they
+//! round-trip exactly), the leaks through their sigmoid and the thresholds through their
+//! relu, the scale vectors, and the channel wiring. The parity vector records, over a
+//! recorded flight (≥ 2500 steps), the Burn model's inputs, outputs and per-layer spike
+//! counts — the estimator on the flight's IMU, and the controller on the inputs the cascade
+//! assembles from the estimator's outputs (integrated yaw included). [`check_parity`] replays
+//! it through the dense and event-driven SNN runtimes (or the ANN runtime) and through the
+//! whole onboard cascade.
+
+use burn::module::Module;
+use std::path::{Path, PathBuf};
+
+use burn::tensor::{Tensor, TensorData};
+use datagen::atomic::write_atomically;
+use datagen::log::{Column, FlightLog};
+use snn_infer::artifact::{self, Artifact, Channel, LayerSpec, NetworkSpec};
+use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator, controller_input};
+use snn_infer::flight::{Command, Estimate, ImuSample};
+use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifVecs, NetworkRuntime};
+use snn_infer::stack::{References, StackConfig};
+use snn_infer::yaw::YawIntegrator;
+
+use crate::config::Resolved;
+use crate::error::{Error, Result};
+use crate::model::{HiddenLayer, Network, NeuronKind};
+
+/// Minimum length of the parity flight.
+pub const PARITY_STEPS: usize = 2500;
+/// Largest output difference allowed, in scaled units.
+pub const PARITY_TOLERANCE: f32 = 1e-4;
+
+fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_into_vec::<f32>().expect("f32 tensors")
+}
+
+/// `[rows, cols]` row-major → `[cols][rows]`.
+fn by_source(values: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut out = vec![0.0; values.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[c * rows + r] = values[r * cols + c];
+        }
+    }
+    out
+}
+
+fn channels(resolved: &Resolved, names: &[String], key: &str) -> Result<Vec<Channel>> {
+    names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            Channel::from_name(name).ok_or_else(|| {
+                Error::key(
+                    &resolved.path,
+                    format!("data.{key}[{i}]"),
+                    format!("{name:?} cannot be wired onboard (no artifact channel)"),
+                )
+            })
+        })
+        .collect()
+}
+
+/// The artifact description of a trained network.
+pub fn network_spec(resolved: &Resolved, model: &Network) -> Result<NetworkSpec> {
+    let data = &resolved.config.data;
+    let mut layers = Vec::with_capacity(model.layers.len());
+    for layer in &model.layers {
+        layers.push(match layer {
+            HiddenLayer::Spiking(l) => {
+                let [n, fan_in] = l.input_weight.val().dims();
+                let (a_i, a_v, theta) = l.constants();
+                LayerSpec {
+                    neurons: n,
+                    input_by_source: by_source(&host(l.input_weight.val()), n, fan_in),
+                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| by_source(&host(r.val()), n, n)),
+                    current_leak: host(a_i),
+                    voltage_leak: host(a_v),
+                    threshold: host(theta),
+                }
+            }
+            HiddenLayer::Relu(l) => {
+                let [n, fan_in] = l.input_weight.val().dims();
+                LayerSpec {
+                    neurons: n,
+                    input_by_source: by_source(&host(l.input_weight.val()), n, fan_in),
+                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| by_source(&host(r.val()), n, n)),
+                    current_leak: Vec::new(),
+                    voltage_leak: Vec::new(),
+                    threshold: Vec::new(),
+                }
+            }
+        });
+    }
+    let [outputs, last] = model.readout.val().dims();
+    Ok(NetworkSpec {
+        kind: match resolved.config.model.neuron {
+            NeuronKind::Spiking => artifact::NeuronKind::Spiking,
+            NeuronKind::Relu => artifact::NeuronKind::Relu,
+        },
+        input_channels: channels(resolved, &data.inputs, "inputs")?,
+        output_channels: channels(resolved, &data.targets, "targets")?,
+        input_scale: data.input_scale.clone(),
+        output_scale: data.target_scale.clone(),
+        layers,
+        readout_by_source: by_source(&host(model.readout.val()), outputs, last),
+    })
+}
+
+/// One network's run over the parity flight: physical inputs and outputs, and per-layer
+/// activity (spikes, or active ReLU units), all `[steps][…]` row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trace {
+    pub inputs: Vec<f32>,
+    pub outputs: Vec<f32>,
+    pub activity: Vec<u32>,
+    pub input_count: usize,
+    pub output_count: usize,
+    pub layers: usize,
+}
+
+/// Runs the Burn model over `inputs` (`[steps][inputs]`, physical) as one sequence.
+fn burn_trace(resolved: &Resolved, model: &Network, inputs: Vec<f32>, steps: usize) -> Trace {
+    let data = &resolved.config.data;
+    let (ni, no) = (data.inputs.len(), data.targets.len());
+    let device = resolved.config.backend.device(false);
+    let scaled: Vec<f32> = inputs.iter().enumerate().map(|(k, x)| x * data.input_scale[k % ni]).collect();
+    let x = Tensor::<3>::from_data(TensorData::new(scaled, [1, steps, ni]), &device);
+    let forward = model.valid().forward_with(x, crate::model::Loop::Fused);
+    let outputs: Vec<f32> =
+        host(forward.output).iter().enumerate().map(|(k, y)| y / data.target_scale[k % no]).collect();
+    let layers = forward.hidden.len();
+    let hidden: Vec<Vec<f32>> = forward.hidden.into_iter().map(host).collect();
+    let mut activity = vec![0u32; steps * layers];
+    for (l, h) in hidden.iter().enumerate() {
+        let n = h.len() / steps;
+        for t in 0..steps {
+            activity[t * layers + l] = h[t * n..(t + 1) * n].iter().filter(|v| **v > 0.0).count() as u32;
+        }
+    }
+    Trace { inputs, outputs, activity, input_count: ni, output_count: no, layers }
+}
+
+fn imu(log: &FlightLog, k: usize) -> ImuSample {
+    let column = |c: Column| log.get(c).map_or(0.0, |v| v[k]);
+    ImuSample { gyro_dps: Column::GYRO.map(column), acc_g: Column::ACC.map(column) }
+}
+
+fn references(log: &FlightLog, k: usize) -> References {
+    References { pitch_deg: log.get(Column::RefPitch).map(|r| r[k]), yaw_deg: log.get(Column::RefYaw).map(|r| r[k]) }
+}
+
+/// The parity vector: the estimator and (optionally) the controller over one flight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Parity {
+    pub steps: usize,
+    pub estimator: Trace,
+    pub controller: Option<Trace>,
+}
+
+/// Runs the trained models as the onboard cascade would, over `log`.
+pub fn parity_vector(
+    estimator: (&Resolved, &Network),
+    controller: Option<(&Resolved, &Network)>,
+    log: &FlightLog,
+    sample_period_s: f32,
+) -> Result<Parity> {
+    let steps = log.len();
+    let estimator_channels = channels(estimator.0, &estimator.0.config.data.inputs, "inputs")?;
+    let mut inputs = Vec::with_capacity(steps * estimator_channels.len());
+    for k in 0..steps {
+        let sample = imu(log, k);
+        let none = Estimate::default();
+        inputs.extend(estimator_channels.iter().map(|c| controller_input(*c, &none, &sample, &References::default())));
+    }
+    let estimator_trace = burn_trace(estimator.0, estimator.1, inputs, steps);
+    let Some((controller_config, controller_model)) = controller else {
+        return Ok(Parity { steps, estimator: estimator_trace, controller: None });
+    };
+    // The cascade's controller inputs, from the estimator's outputs.
+    let outputs = channels(estimator.0, &estimator.0.config.data.targets, "targets")?;
+    let find = |wanted: Channel| outputs.iter().position(|c| *c == wanted);
+    let (Some(roll), Some(pitch), Some(rate)) = (find(Channel::Roll), find(Channel::Pitch), find(Channel::YawRate))
+    else {
+        return Err(Error::key(
+            &estimator.0.path,
+            "data.targets",
+            "a cascade's estimator must output roll_deg, pitch_deg and yaw_rate_target_dps",
+        ));
+    };
+    let no = estimator_trace.output_count;
+    let controller_channels = channels(controller_config, &controller_config.config.data.inputs, "inputs")?;
+    let mut yaw = YawIntegrator::new(0.0, sample_period_s);
+    let mut controller_inputs = Vec::with_capacity(steps * controller_channels.len());
+    for k in 0..steps {
+        let y = &estimator_trace.outputs[k * no..(k + 1) * no];
+        let estimate = Estimate { attitude_deg: [y[roll], y[pitch], yaw.update(y[rate])] };
+        let (sample, refs) = (imu(log, k), references(log, k));
+        controller_inputs.extend(controller_channels.iter().map(|c| controller_input(*c, &estimate, &sample, &refs)));
+    }
+    let controller_trace = burn_trace(controller_config, controller_model, controller_inputs, steps);
+    Ok(Parity { steps, estimator: estimator_trace, controller: Some(controller_trace) })
+}
+
+/// Writes the parity vector as CSV: `step`, then per network (`est_`, `ctrl_`) its inputs,
+/// outputs and per-layer activity.
+pub fn write_parity(path: &Path, parity: &Parity, names: &[(&str, &[String], &[String])]) -> Result<()> {
+    write_atomically(path, |out| {
+        let io = |e| Error::io(path, e);
+        let traces: Vec<&Trace> = std::iter::once(&parity.estimator).chain(parity.controller.as_ref()).collect();
+        let mut header = vec!["step".to_owned()];
+        for ((prefix, inputs, targets), trace) in names.iter().zip(&traces) {
+            header.extend(inputs.iter().map(|n| format!("{prefix}_in_{n}")));
+            header.extend(targets.iter().map(|n| format!("{prefix}_out_{n}")));
+            header.extend((0..trace.layers).map(|l| format!("{prefix}_spikes_layer{l}")));
+        }
+        writeln!(out, "{}", header.join(",")).map_err(io)?;
+        for k in 0..parity.steps {
+            let mut row = vec![k.to_string()];
+            for trace in &traces {
+                row.extend(trace.inputs[k * trace.input_count..(k + 1) * trace.input_count].iter().map(f32::to_string));
+                row.extend(
+                    trace.outputs[k * trace.output_count..(k + 1) * trace.output_count].iter().map(f32::to_string),
+                );
+                row.extend(trace.activity[k * trace.layers..(k + 1) * trace.layers].iter().map(u32::to_string));
+            }
+            writeln!(out, "{}", row.join(",")).map_err(io)?;
+        }
+        Ok(())
+    })
+}
+
+/// How one runtime matched the parity vector.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RuntimeParity {
+    pub runtime: &'static str,
+    pub network: &'static str,
+    /// Largest output difference, scaled units.
+    pub max_error_scaled: f32,
+    /// Steps whose per-layer spike counts differ from the Burn model's.
+    pub spike_mismatch_steps: usize,
+    pub steps: usize,
+}
+
+impl RuntimeParity {
+    pub fn passes(&self) -> bool {
+        self.max_error_scaled <= PARITY_TOLERANCE && self.spike_mismatch_steps == 0
+    }
+}
+
+fn replay(runtime: &mut dyn NetworkRuntime, trace: &Trace, output_scale: &[f32], spiking: bool) -> (f32, usize) {
+    let steps = trace.inputs.len() / trace.input_count;
+    let (mut worst, mut mismatches) = (0.0_f32, 0);
+    let mut output = vec![0.0_f32; trace.output_count];
+    for k in 0..steps {
+        runtime.step(&trace.inputs[k * trace.input_count..(k + 1) * trace.input_count], &mut output);
+        let expected = &trace.outputs[k * trace.output_count..(k + 1) * trace.output_count];
+        for ((y, e), c) in output.iter().zip(expected).zip(output_scale) {
+            worst = worst.max(((y - e) * c).abs());
+        }
+        let counts = &trace.activity[k * trace.layers..(k + 1) * trace.layers];
+        if spiking && counts.iter().enumerate().any(|(l, &n)| runtime.activity(l) as u32 != n) {
+            mismatches += 1;
+        }
+    }
+    (worst, mismatches)
+}
+
+/// Replays the parity vector through every runtime of every network in the artifact, and
+/// through the onboard cascade end to end.
+pub fn check_parity(
+    artifact_bytes: &[u8],
+    parity: &Parity,
+    log: &FlightLog,
+    stack: &StackConfig,
+) -> Result<Vec<RuntimeParity>> {
+    // Parse from a 4-byte aligned copy, as firmware reads an aligned `include_bytes!`.
+    let words: Vec<u32> =
+        artifact_bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap_or([0; 4]))).collect();
+    let bad = |e: artifact::ArtifactError| Error::file(Path::new("artifact"), e.to_string());
+    let artifact = Artifact::parse(bytemuck::cast_slice(&words)).map_err(bad)?;
+    let mut report = Vec::new();
+    let networks = [
+        ("estimator", artifact.estimator(), Some(&parity.estimator)),
+        ("controller", artifact.controller(), parity.controller.as_ref()),
+    ];
+    for (name, network, trace) in networks {
+        let (Some(network), Some(trace)) = (network, trace) else { continue };
+        let n = network.hidden_neurons();
+        let runtimes: Vec<(&'static str, Box<dyn NetworkRuntime + '_>)> = match network.kind {
+            artifact::NeuronKind::Spiking => vec![
+                ("dense SNN", Box::new(DenseSnn::new(network, LifVecs::new(n)).map_err(bad)?)),
+                ("event-driven SNN", Box::new(EventSnn::new(network, LifVecs::new(n)).map_err(bad)?)),
+            ],
+            artifact::NeuronKind::Relu => {
+                vec![("dense ANN", Box::new(DenseAnn::new(network, AnnVecs::new(n)).map_err(bad)?))]
+            }
+        };
+        for (runtime_name, mut runtime) in runtimes {
+            let (max_error_scaled, spike_mismatch_steps) =
+                replay(runtime.as_mut(), trace, network.output_scale, network.kind == artifact::NeuronKind::Spiking);
+            report.push(RuntimeParity {
+                runtime: runtime_name,
+                network: name,
+                max_error_scaled,
+                spike_mismatch_steps,
+                steps: parity.steps,
+            });
+        }
+    }
+    // End to end: the onboard cascade (event-driven, or ANN) against the Burn cascade.
+    if let (Some(estimator), Some(controller), Some(trace)) =
+        (artifact.estimator(), artifact.controller(), &parity.controller)
+    {
+        let dt = stack.sample_period_s();
+        let (ne, nc) = (estimator.hidden_neurons(), controller.hidden_neurons());
+        let worst = match (estimator.kind, controller.kind) {
+            (artifact::NeuronKind::Spiking, artifact::NeuronKind::Spiking) => {
+                let e = NetworkEstimator::new(estimator, EventSnn::new(estimator, LifVecs::new(ne)).map_err(bad)?, dt)
+                    .map_err(bad)?;
+                let c = NetworkController::new(controller, EventSnn::new(controller, LifVecs::new(nc)).map_err(bad)?)
+                    .map_err(bad)?;
+                cascade_error(Cascade::new(e, c, stack.cpg(), stack.servos), trace, &controller, log)
+            }
+            (artifact::NeuronKind::Relu, artifact::NeuronKind::Relu) => {
+                let e = NetworkEstimator::new(estimator, DenseAnn::new(estimator, AnnVecs::new(ne)).map_err(bad)?, dt)
+                    .map_err(bad)?;
+                let c = NetworkController::new(controller, DenseAnn::new(controller, AnnVecs::new(nc)).map_err(bad)?)
+                    .map_err(bad)?;
+                cascade_error(Cascade::new(e, c, stack.cpg(), stack.servos), trace, &controller, log)
+            }
+            _ => return Err(Error::file(Path::new("artifact"), "a cascade mixes a spiking and an ANN network")),
+        };
+        report.push(RuntimeParity {
+            runtime: "onboard cascade",
+            network: "end to end",
+            max_error_scaled: worst,
+            spike_mismatch_steps: 0,
+            steps: parity.steps,
+        });
+    }
+    Ok(report)
+}
+
+fn cascade_error<E, C>(
+    mut cascade: Cascade<E, C>,
+    trace: &Trace,
+    controller: &artifact::Network<'_>,
+    log: &FlightLog,
+) -> f32
+where
+    E: snn_infer::flight::Estimator,
+    C: snn_infer::flight::Controller,
+{
+    let mut worst = 0.0_f32;
+    for k in 0..log.len() {
+        let output = cascade.step(&imu(log, k), &references(log, k));
+        let expected = &trace.outputs[k * trace.output_count..(k + 1) * trace.output_count];
+        for (o, (e, c)) in expected.iter().zip(controller.output_scale).enumerate() {
+            let y = match (controller.output_channel(o), output.command) {
+                (Channel::OffsetPitch, Command::Offsets(offsets)) => offsets.pitch_deg,
+                (Channel::OffsetYaw, Command::Offsets(offsets)) => offsets.yaw_deg,
+                (Channel::PwmLeft, Command::Pulses(pulses)) => pulses.left_us,
+                (Channel::PwmRight, Command::Pulses(pulses)) => pulses.right_us,
+                _ => f32::NAN,
+            };
+            worst = worst.max(((y - e) * c).abs());
+        }
+    }
+    worst
+}
+
+/// The parity file next to an artifact.
+pub fn parity_path(artifact: &Path) -> PathBuf {
+    artifact.with_extension("parity.csv")
+}
+
+/// What an export wrote and found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExportReport {
+    pub artifact: PathBuf,
+    pub parity: PathBuf,
+    pub artifact_bytes: usize,
+    pub flight: String,
+    pub results: Vec<RuntimeParity>,
+}
+
+impl ExportReport {
+    pub fn passes(&self) -> bool {
+        self.results.iter().all(RuntimeParity::passes)
+    }
+}
+
+/// The first test flight of `resolved`'s dataset that has every channel of both networks and
+/// at least [`PARITY_STEPS`] rows.
+fn default_flight(configs: &[&Resolved]) -> Result<(String, FlightLog)> {
+    let first = configs[0];
+    let manifest = datagen::dataset::Manifest::load(&first.dataset)?;
+    let flights = manifest.flights.iter().filter(|f| f.split == datagen::dataset::Split::Test);
+    for entry in flights {
+        let log = FlightLog::read(&first.dataset.join(&entry.file))?;
+        let usable = log.len() >= PARITY_STEPS
+            && configs.iter().all(|c| {
+                let d = &c.config.data;
+                d.inputs
+                    .iter()
+                    .chain(&d.targets)
+                    .all(|n| crate::dataset::Channel::from_name(n).is_some_and(|ch| ch.values(&log).is_some()))
+            });
+        if usable {
+            return Ok((entry.file.clone(), log));
+        }
+    }
+    Err(Error::key(
+        &first.path,
+        "data.dataset",
+        format!("no test flight with every channel and ≥ {PARITY_STEPS} steps for a parity vector; pass --flight"),
+    ))
+}
+
+/// Exports the trained estimator (and controller) of the configs' runs to `out`, writes the
+/// parity vector beside it and checks every runtime against it.
+pub fn export(
+    estimator: &Resolved,
+    controller: Option<&Resolved>,
+    checkpoint: crate::train::Which,
+    out: &Path,
+    flight: Option<&Path>,
+    stack: &StackConfig,
+) -> Result<ExportReport> {
+    let load = |r: &Resolved| {
+        crate::train::load_weights(
+            &crate::train::checkpoint_path(&r.run_dir, checkpoint),
+            r,
+            &r.config.backend.device(false),
+        )
+    };
+    let estimator_model = load(estimator)?;
+    let controller_model = controller.map(load).transpose()?;
+    let mut specs = vec![network_spec(estimator, &estimator_model)?];
+    if let (Some(c), Some(m)) = (controller, &controller_model) {
+        specs.push(network_spec(c, m)?);
+    }
+    let bytes = artifact::build(&specs);
+    let configs: Vec<&Resolved> = std::iter::once(estimator).chain(controller).collect();
+    let (flight_name, log) = match flight {
+        Some(path) => (path.display().to_string(), FlightLog::read(path)?),
+        None => default_flight(&configs)?,
+    };
+    if log.len() < PARITY_STEPS {
+        return Err(Error::file(
+            Path::new(&flight_name),
+            format!("has {} rows; a parity vector needs ≥ {PARITY_STEPS}", log.len()),
+        ));
+    }
+    let parity = parity_vector(
+        (estimator, &estimator_model),
+        controller.zip(controller_model.as_ref()),
+        &log,
+        stack.sample_period_s(),
+    )?;
+    let results = check_parity(&bytes, &parity, &log, stack)?;
+    write_atomically(out, |w| w.write_all(&bytes).map_err(|e| Error::io(out, e)))?;
+    let parity_file = parity_path(out);
+    let names: Vec<(&str, &[String], &[String])> = configs
+        .iter()
+        .zip(["est", "ctrl"])
+        .map(|(c, prefix)| (prefix, c.config.data.inputs.as_slice(), c.config.data.targets.as_slice()))
+        .collect();
+    write_parity(&parity_file, &parity, &names)?;
+    Ok(ExportReport {
+        artifact: out.to_path_buf(),
+        parity: parity_file,
+        artifact_bytes: bytes.len(),
+        flight: flight_name,
+        results,
+    })
+}
