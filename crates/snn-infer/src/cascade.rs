@@ -267,3 +267,107 @@ impl<E: Estimator, C: Controller> Cascade<E, C> {
         &self.cpg
     }
 }
+
+#[cfg(all(test, feature = "alloc"))]
+mod tests {
+    use alloc::vec;
+
+    use super::*;
+    use crate::artifact::{Artifact, LayerSpec, NetworkSpec, NeuronKind, build};
+    use crate::cpg::CpgConfig;
+    use crate::pwm::ServoConfig;
+    use crate::runtime::{EventSnn, LifArrays};
+
+    fn layer(fan_in: usize, neurons: usize, weight: f32) -> LayerSpec {
+        LayerSpec {
+            neurons,
+            input_by_source: vec![weight; fan_in * neurons],
+            recurrent_by_source: Some(vec![0.05; neurons * neurons]),
+            current_leak: vec![0.8; neurons],
+            voltage_leak: vec![0.8; neurons],
+            threshold: vec![0.5; neurons],
+        }
+    }
+
+    fn artifact_words() -> alloc::vec::Vec<u32> {
+        let estimator = NetworkSpec {
+            kind: NeuronKind::Spiking,
+            input_channels: vec![
+                Channel::GyroX,
+                Channel::GyroY,
+                Channel::GyroZ,
+                Channel::AccX,
+                Channel::AccY,
+                Channel::AccZ,
+            ],
+            output_channels: vec![Channel::Roll, Channel::Pitch, Channel::YawRate],
+            input_scale: vec![0.01, 0.01, 0.01, 1.0, 1.0, 1.0],
+            output_scale: vec![0.1, 0.1, 0.1],
+            layers: vec![layer(6, 4, 0.3)],
+            readout_by_source: vec![0.2; 12],
+        };
+        let controller = NetworkSpec {
+            kind: NeuronKind::Spiking,
+            input_channels: vec![Channel::RefPitch, Channel::Pitch, Channel::GyroY],
+            output_channels: vec![Channel::OffsetPitch],
+            input_scale: vec![0.03, 0.03, 0.01],
+            output_scale: vec![0.1],
+            layers: vec![layer(3, 5, 0.4)],
+            readout_by_source: vec![0.3; 5],
+        };
+        build(&[estimator, controller]).chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect()
+    }
+
+    fn servos() -> ServoPair {
+        let left = ServoConfig {
+            center_us: 1400.0,
+            us_per_deg: 11.0,
+            trim_deg: 3.0,
+            stroke_step_deg: 1.0,
+            min_us: 500.0,
+            max_us: 2500.0,
+        };
+        ServoPair { left, right: ServoConfig { center_us: 1600.0, us_per_deg: -11.0, ..left } }
+    }
+
+    #[test]
+    fn non_finite_bursts_hold_the_last_good_sample() {
+        let words = artifact_words();
+        let artifact = Artifact::parse(bytemuck::cast_slice(&words)).unwrap();
+        let (e, c) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
+        let cpg = CpgConfig { amplitude_deg: 64.4, frequency_hz: 3.25, initial_phase_rad: 0.0 }.init(0.01);
+        let estimator = NetworkEstimator::new(e, EventSnn::new(e, LifArrays::<4>::new()).unwrap(), 0.01).unwrap();
+        let controller = NetworkController::new(c, EventSnn::new(c, LifArrays::<5>::new()).unwrap()).unwrap();
+        let mut cascade = Cascade::new(estimator, controller, cpg, servos());
+        // A clean twin fed the last good sample in place of every bad one must agree exactly.
+        let mut twin = cascade.clone();
+        let references = References { pitch_deg: Some(-20.0), yaw_deg: None };
+        let mut last_good = ImuSample { gyro_dps: [0.0; 3], acc_g: [0.0, 0.0, 1.0] };
+        let mut held = 0;
+        for k in 0..400 {
+            let phase = k as f32 * 0.2;
+            let clean = ImuSample { gyro_dps: [300.0 * libm::sinf(phase), 50.0, -20.0], acc_g: [0.3, 0.0, 0.95] };
+            let corrupt = match k % 50 {
+                10..=14 => Some(f32::NAN),
+                30 => Some(f32::INFINITY),
+                31 => Some(f32::NEG_INFINITY),
+                _ => None,
+            };
+            let sample = match corrupt {
+                Some(bad) => ImuSample { gyro_dps: [bad, 1.0, 2.0], acc_g: [0.0, bad, 1.0] },
+                None => clean,
+            };
+            if corrupt.is_none() {
+                last_good = clean;
+            }
+            let out = cascade.step(&sample, &references);
+            let reference = twin.step(&last_good, &references);
+            held += usize::from(out.held_sample);
+            assert_eq!(out.pulses, reference.pulses, "step {k}");
+            assert!(out.estimate.attitude_deg.iter().all(|v| v.is_finite()));
+            assert!((500.0..=2500.0).contains(&out.pulses.left_us) && (500.0..=2500.0).contains(&out.pulses.right_us));
+        }
+        assert_eq!(held, 8 * 7);
+        assert_eq!(cascade.rejected_samples(), 56);
+    }
+}
