@@ -204,21 +204,28 @@ pub fn parity_vector(
     Ok(Parity { steps, estimator: estimator_trace, controller: Some(controller_trace) })
 }
 
-/// Writes the parity vector as CSV: `step`, then per network (`est_`, `ctrl_`) its inputs,
+/// Writes the parity vector as CSV: `step`, the flight's references (`ref_pitch_deg`,
+/// `ref_yaw_deg`, empty where it has none), then per network (`est_`, `ctrl_`) its inputs,
 /// outputs and per-layer activity.
-pub fn write_parity(path: &Path, parity: &Parity, names: &[(&str, &[String], &[String])]) -> Result<()> {
+pub fn write_parity(
+    path: &Path,
+    parity: &Parity,
+    log: &FlightLog,
+    names: &[(&str, &[String], &[String])],
+) -> Result<()> {
     write_atomically(path, |out| {
         let io = |e| Error::io(path, e);
         let traces: Vec<&Trace> = std::iter::once(&parity.estimator).chain(parity.controller.as_ref()).collect();
-        let mut header = vec!["step".to_owned()];
+        let mut header = vec!["step".to_owned(), "ref_pitch_deg".to_owned(), "ref_yaw_deg".to_owned()];
         for ((prefix, inputs, targets), trace) in names.iter().zip(&traces) {
             header.extend(inputs.iter().map(|n| format!("{prefix}_in_{n}")));
             header.extend(targets.iter().map(|n| format!("{prefix}_out_{n}")));
             header.extend((0..trace.layers).map(|l| format!("{prefix}_spikes_layer{l}")));
         }
         writeln!(out, "{}", header.join(",")).map_err(io)?;
+        let reference = |c: Column, k: usize| log.get(c).map_or_else(String::new, |r| r[k].to_string());
         for k in 0..parity.steps {
-            let mut row = vec![k.to_string()];
+            let mut row = vec![k.to_string(), reference(Column::RefPitch, k), reference(Column::RefYaw, k)];
             for trace in &traces {
                 row.extend(trace.inputs[k * trace.input_count..(k + 1) * trace.input_count].iter().map(f32::to_string));
                 row.extend(
@@ -469,7 +476,7 @@ pub fn export(
         .zip(["est", "ctrl"])
         .map(|(c, prefix)| (prefix, c.config.data.inputs.as_slice(), c.config.data.targets.as_slice()))
         .collect();
-    write_parity(&parity_file, &parity, &names)?;
+    write_parity(&parity_file, &parity, &log, &names)?;
     Ok(ExportReport {
         artifact: out.to_path_buf(),
         parity: parity_file,

@@ -101,7 +101,7 @@ fn check(estimator: &Resolved, controller: &Resolved, out: &Path) {
     }
     // The parity vector: a header and one row per step, spiking activity recorded.
     let parity = std::fs::read_to_string(&report.parity).unwrap();
-    assert!(parity.lines().next().unwrap().starts_with("step,est_in_gyro_x_dps"));
+    assert!(parity.lines().next().unwrap().starts_with("step,ref_pitch_deg,ref_yaw_deg,est_in_gyro_x_dps"));
     assert_eq!(parity.lines().count(), report.results[0].steps + 1);
 }
 

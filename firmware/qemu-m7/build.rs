@@ -1,0 +1,104 @@
+//! Embeds the exported cascades and their parity flights, and derives the runtimes' sizes
+//! from the artifacts — so an artifact that does not parse, or whose networks do not fit the
+//! cascade, fails the build.
+//!
+//! `SNN_ARTIFACT` (default `../../artifacts/snn-cascade.snn`) must be a spiking cascade
+//! (estimator + controller); `ANN_ARTIFACT` (default `../../artifacts/ann-cascade.snn`) is
+//! an optional ANN cascade. Each is exported by `snn-train export`, with its parity vector
+//! beside it.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use snn_infer::artifact::{Artifact, NeuronKind};
+
+/// Flight steps embedded for the measurement.
+const STEPS: usize = 1000;
+
+fn aligned(bytes: &[u8]) -> Vec<u32> {
+    bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap_or([0; 4]))).collect()
+}
+
+/// Per step: 6 IMU values, 2 references (NaN when absent), the controller's inputs as the
+/// trained cascade assembled them, then the controller outputs the trained model computed.
+fn flight(parity: &Path, inputs: usize, outputs: usize) -> Vec<f32> {
+    let text = std::fs::read_to_string(parity)
+        .unwrap_or_else(|e| panic!("{}: {e} (export writes it beside the artifact)", parity.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name);
+    let imu = ["gyro_x_dps", "gyro_y_dps", "gyro_z_dps", "acc_x_g", "acc_y_g", "acc_z_g"]
+        .map(|n| column(&format!("est_in_{n}")).unwrap_or_else(|| panic!("{}: no est_in_{n}", parity.display())));
+    let references = [column("ref_pitch_deg"), column("ref_yaw_deg")];
+    let with_prefix = |prefix: &str| {
+        header.iter().enumerate().filter(|(_, h)| h.starts_with(prefix)).map(|(i, _)| i).collect::<Vec<usize>>()
+    };
+    let (controller_inputs, expected) = (with_prefix("ctrl_in_"), with_prefix("ctrl_out_"));
+    assert_eq!(controller_inputs.len(), inputs, "{}: controller inputs", parity.display());
+    assert_eq!(expected.len(), outputs, "{}: controller outputs", parity.display());
+    let mut values = Vec::new();
+    for line in lines.take(STEPS) {
+        let cells: Vec<&str> = line.split(',').collect();
+        let number = |i: usize| cells[i].parse::<f32>().unwrap_or(f32::NAN);
+        values.extend(imu.iter().map(|&i| number(i)));
+        values.extend(references.iter().map(|r| r.map_or(f32::NAN, number)));
+        values.extend(controller_inputs.iter().map(|&i| number(i)));
+        values.extend(expected.iter().map(|&i| number(i)));
+    }
+    values
+}
+
+fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, sizes: &mut String) {
+    println!("cargo:rerun-if-env-changed={variable}");
+    let path = std::env::var(variable).map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(default));
+    println!("cargo:rerun-if-changed={}", path.display());
+    let upper = name.to_uppercase();
+    let Ok(bytes) = std::fs::read(&path) else {
+        assert!(
+            !required,
+            "{}: not found; export a spiking cascade there first (README, `snn-infer on a microcontroller`) or set {variable}",
+            path.display()
+        );
+        writeln!(sizes, "pub const {upper}_PRESENT: bool = false;").unwrap();
+        for (suffix, value) in
+            [("EST_NEURONS", 1), ("CTRL_NEURONS", 1), ("CTRL_INPUTS", 1), ("CTRL_OUTPUTS", 1), ("STEPS", 0)]
+        {
+            writeln!(sizes, "pub const {upper}_{suffix}: usize = {value};").unwrap();
+        }
+        std::fs::write(out.join(format!("{name}.snn")), [0u8; 4]).unwrap();
+        std::fs::write(out.join(format!("{name}.flight")), [0u8; 4]).unwrap();
+        return;
+    };
+    let words = aligned(&bytes);
+    let artifact = Artifact::parse(bytemuck::cast_slice(&words)).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let (Some(estimator), Some(controller)) = (artifact.estimator(), artifact.controller()) else {
+        panic!("{}: a cascade needs an estimator and a controller", path.display());
+    };
+    let kind = if name == "snn" { NeuronKind::Spiking } else { NeuronKind::Relu };
+    assert!(estimator.kind == kind && controller.kind == kind, "{}: expected {kind:?} networks", path.display());
+    let flight = flight(&path.with_extension("parity.csv"), controller.inputs(), controller.outputs());
+    let steps = flight.len() / (8 + controller.inputs() + controller.outputs());
+    std::fs::write(out.join(format!("{name}.snn")), &bytes).unwrap();
+    std::fs::write(
+        out.join(format!("{name}.flight")),
+        flight.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
+    )
+    .unwrap();
+    writeln!(sizes, "pub const {upper}_PRESENT: bool = true;").unwrap();
+    writeln!(sizes, "pub const {upper}_EST_NEURONS: usize = {};", estimator.hidden_neurons()).unwrap();
+    writeln!(sizes, "pub const {upper}_CTRL_NEURONS: usize = {};", controller.hidden_neurons()).unwrap();
+    writeln!(sizes, "pub const {upper}_CTRL_INPUTS: usize = {};", controller.inputs()).unwrap();
+    writeln!(sizes, "pub const {upper}_CTRL_OUTPUTS: usize = {};", controller.outputs()).unwrap();
+    writeln!(sizes, "pub const {upper}_STEPS: usize = {steps};").unwrap();
+}
+
+fn main() {
+    let out = PathBuf::from(std::env::var("OUT_DIR").unwrap());
+    std::fs::copy("memory.x", out.join("memory.x")).unwrap();
+    println!("cargo:rustc-link-search={}", out.display());
+    println!("cargo:rerun-if-changed=memory.x");
+    let mut sizes = String::new();
+    embed("snn", "SNN_ARTIFACT", "../../artifacts/snn-cascade.snn", true, &out, &mut sizes);
+    embed("ann", "ANN_ARTIFACT", "../../artifacts/ann-cascade.snn", false, &out, &mut sizes);
+    std::fs::write(out.join("sizes.rs"), sizes).unwrap();
+}
