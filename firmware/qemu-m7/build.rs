@@ -11,41 +11,13 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use snn_infer::artifact::{Artifact, NeuronKind};
+use snn_infer::profile::flight_rows;
 
 /// Flight steps embedded for the measurement.
 const STEPS: usize = 1000;
 
 fn aligned(bytes: &[u8]) -> Vec<u32> {
     bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap_or([0; 4]))).collect()
-}
-
-/// Per step: 6 IMU values, 2 references (NaN when absent), the controller's inputs as the
-/// trained cascade assembled them, then the controller outputs the trained model computed.
-fn flight(parity: &Path, inputs: usize, outputs: usize) -> Vec<f32> {
-    let text = std::fs::read_to_string(parity)
-        .unwrap_or_else(|e| panic!("{}: {e} (export writes it beside the artifact)", parity.display()));
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let column = |name: &str| header.iter().position(|h| *h == name);
-    let imu = ["gyro_x_dps", "gyro_y_dps", "gyro_z_dps", "acc_x_g", "acc_y_g", "acc_z_g"]
-        .map(|n| column(&format!("est_in_{n}")).unwrap_or_else(|| panic!("{}: no est_in_{n}", parity.display())));
-    let references = [column("ref_pitch_deg"), column("ref_yaw_deg")];
-    let with_prefix = |prefix: &str| {
-        header.iter().enumerate().filter(|(_, h)| h.starts_with(prefix)).map(|(i, _)| i).collect::<Vec<usize>>()
-    };
-    let (controller_inputs, expected) = (with_prefix("ctrl_in_"), with_prefix("ctrl_out_"));
-    assert_eq!(controller_inputs.len(), inputs, "{}: controller inputs", parity.display());
-    assert_eq!(expected.len(), outputs, "{}: controller outputs", parity.display());
-    let mut values = Vec::new();
-    for line in lines.take(STEPS) {
-        let cells: Vec<&str> = line.split(',').collect();
-        let number = |i: usize| cells[i].parse::<f32>().unwrap_or(f32::NAN);
-        values.extend(imu.iter().map(|&i| number(i)));
-        values.extend(references.iter().map(|r| r.map_or(f32::NAN, number)));
-        values.extend(controller_inputs.iter().map(|&i| number(i)));
-        values.extend(expected.iter().map(|&i| number(i)));
-    }
-    values
 }
 
 fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, sizes: &mut String) {
@@ -76,7 +48,11 @@ fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, 
     };
     let kind = if name == "snn" { NeuronKind::Spiking } else { NeuronKind::Relu };
     assert!(estimator.kind == kind && controller.kind == kind, "{}: expected {kind:?} networks", path.display());
-    let flight = flight(&path.with_extension("parity.csv"), controller.inputs(), controller.outputs());
+    let parity = path.with_extension("parity.csv");
+    let text = std::fs::read_to_string(&parity)
+        .unwrap_or_else(|e| panic!("{}: {e} (export writes it beside the artifact)", parity.display()));
+    let flight = flight_rows(&text, controller.inputs(), controller.outputs(), STEPS)
+        .unwrap_or_else(|e| panic!("{}: {e}", parity.display()));
     let steps = flight.len() / (8 + controller.inputs() + controller.outputs());
     std::fs::write(out.join(format!("{name}.snn")), &bytes).unwrap();
     std::fs::write(

@@ -3,6 +3,7 @@
 //! command. The baseline stack implements both; the learned networks implement them too, so
 //! the simulator's closed loop and the firmware run either without change.
 
+use crate::artifact::Channel;
 use crate::cpg::Offsets;
 use crate::pwm::Pulses;
 use crate::stack::References;
@@ -27,6 +28,19 @@ pub enum Command {
     Offsets(Offsets),
     /// Servo pulses directly (CPG-agnostic controllers).
     Pulses(Pulses),
+}
+
+impl Command {
+    /// The value it gives an output channel; `None` for a channel it does not carry.
+    pub fn output(&self, channel: Channel) -> Option<f32> {
+        match (self, channel) {
+            (Command::Offsets(o), Channel::OffsetPitch) => Some(o.pitch_deg),
+            (Command::Offsets(o), Channel::OffsetYaw) => Some(o.yaw_deg),
+            (Command::Pulses(p), Channel::PwmLeft) => Some(p.left_us),
+            (Command::Pulses(p), Channel::PwmRight) => Some(p.right_us),
+            _ => None,
+        }
+    }
 }
 
 /// IMU sample → attitude estimate, once per control step.

@@ -23,6 +23,7 @@ pub mod gyro_bias;
 pub mod madgwick;
 pub mod mounting;
 pub mod pid;
+pub mod profile;
 pub mod pwm;
 pub mod rls;
 pub mod runtime;

@@ -18,7 +18,7 @@ use datagen::atomic::write_atomically;
 use datagen::log::{Column, FlightLog};
 use snn_infer::artifact::{self, Artifact, Channel, LayerSpec, NetworkSpec};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator, controller_input};
-use snn_infer::flight::{Command, Estimate, ImuSample};
+use snn_infer::flight::{Estimate, ImuSample};
 use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifVecs, NetworkRuntime};
 use snn_infer::stack::{References, StackConfig};
 use snn_infer::yaw::YawIntegrator;
@@ -366,13 +366,7 @@ where
         let output = cascade.step(&imu(log, k), &references(log, k));
         let expected = &trace.outputs[k * trace.output_count..(k + 1) * trace.output_count];
         for (o, (e, c)) in expected.iter().zip(controller.output_scale).enumerate() {
-            let y = match (controller.output_channel(o), output.command) {
-                (Channel::OffsetPitch, Command::Offsets(offsets)) => offsets.pitch_deg,
-                (Channel::OffsetYaw, Command::Offsets(offsets)) => offsets.yaw_deg,
-                (Channel::PwmLeft, Command::Pulses(pulses)) => pulses.left_us,
-                (Channel::PwmRight, Command::Pulses(pulses)) => pulses.right_us,
-                _ => f32::NAN,
-            };
+            let y = output.command.output(controller.output_channel(o)).unwrap_or(f32::NAN);
             worst = worst.max(((y - e) * c).abs());
         }
     }

@@ -18,13 +18,12 @@ use cortex_m::peripheral::SYST;
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
-use snn_infer::artifact::{Aligned, Artifact, Network};
+use snn_infer::artifact::{Aligned, Artifact};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
 use snn_infer::cpg::CpgConfig;
-use snn_infer::flight::{Command, ImuSample};
+use snn_infer::profile::{CascadeProfile, Clock, Feed, Flight, profile_at_rate, profile_cascade};
 use snn_infer::pwm::{ServoConfig, ServoPair};
-use snn_infer::runtime::{AnnArrays, DenseAnn, DenseSnn, EventSnn, LifArrays, NetworkRuntime};
-use snn_infer::stack::References;
+use snn_infer::runtime::{AnnArrays, DenseAnn, DenseSnn, EventSnn, LifArrays};
 
 include!(concat!(env!("OUT_DIR"), "/sizes.rs"));
 
@@ -36,6 +35,8 @@ static ANN_FLIGHT: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_D
 /// SysTick ticks per instruction under `-icount shift=0` (25 MHz SysTick, 1 ns/instruction).
 const INSTRUCTIONS_PER_TICK: u32 = 40;
 const CONTROL_PERIOD_S: f32 = 0.01;
+/// Steps per spike-rate probe in the bisection.
+const RATE_STEPS: usize = 300;
 
 /// The robot's CPG and servos (configs/stack.toml).
 fn actuation() -> (snn_infer::cpg::Cpg, ServoPair) {
@@ -52,167 +53,46 @@ fn actuation() -> (snn_infer::cpg::Cpg, ServoPair) {
     (cpg, ServoPair { left, right })
 }
 
-fn ticks_since(start: u32) -> u32 {
-    start.wrapping_sub(SYST::get_current()) & 0x00FF_FFFF
+/// SysTick (24-bit, counting down) extended to a monotonic instruction count.
+struct SysTickClock {
+    last: u32,
+    instructions: u64,
 }
 
-/// What one run measured.
-struct Run {
-    instructions_per_step: u32,
-    /// Mean spikes per step and neuron, per layer (estimator layers, then controller), ‰.
-    rates_per_mille: [u32; 4],
-    layers: usize,
-    max_error_scaled: f32,
-}
-
-/// Flies `flight` through `cascade` with the IMU multiplied by `gain`.
-fn fly<E: NetworkRuntime, C: NetworkRuntime>(
-    cascade: &mut Cascade<NetworkEstimator<'_, E>, NetworkController<'_, C>>,
-    flight: &[f32],
-    inputs: usize,
-    outputs: usize,
-    gain: f32,
-) -> Run {
-    let stride = 8 + inputs + outputs;
-    let steps = flight.len() / stride;
-    let (estimator, controller) = (*cascade.estimator.network(), *cascade.controller.network());
-    let layer_sizes = |n: &Network<'_>| {
-        let mut sizes = [0usize; 4];
-        for (s, l) in sizes.iter_mut().zip(n.layers()) {
-            *s = l.neurons;
-        }
-        (sizes, n.layers().len())
-    };
-    let ((estimator_sizes, estimator_layers), (controller_sizes, controller_layers)) =
-        (layer_sizes(&estimator), layer_sizes(&controller));
-    let mut spikes = [0u32; 4];
-    let mut ticks: u64 = 0;
-    let mut worst = 0.0_f32;
-    for k in 0..steps {
-        let row = &flight[k * stride..(k + 1) * stride];
-        let imu = ImuSample {
-            gyro_dps: [row[0] * gain, row[1] * gain, row[2] * gain],
-            acc_g: [row[3] * gain, row[4] * gain, row[5] * gain],
-        };
-        let reference = |v: f32| if v.is_nan() { None } else { Some(v) };
-        let references = References { pitch_deg: reference(row[6]), yaw_deg: reference(row[7]) };
-        let start = SYST::get_current();
-        let output = cascade.step(&imu, &references);
-        ticks += u64::from(ticks_since(start));
-        for l in 0..estimator_layers {
-            spikes[l] += cascade.estimator.runtime().activity(l) as u32;
-        }
-        for l in 0..controller_layers {
-            spikes[estimator_layers + l] += cascade.controller.runtime().activity(l) as u32;
-        }
-        if gain == 1.0 {
-            let values: [f32; 2] = match output.command {
-                Command::Offsets(o) => [
-                    if controller.output_channel(0) == snn_infer::artifact::Channel::OffsetYaw {
-                        o.yaw_deg
-                    } else {
-                        o.pitch_deg
-                    },
-                    o.yaw_deg,
-                ],
-                Command::Pulses(p) => [p.left_us, p.right_us],
-            };
-            for o in 0..outputs {
-                worst = worst.max(((values[o] - row[8 + inputs + o]) * controller.output_scale[o]).abs());
-            }
-        }
-    }
-    let layers = estimator_layers + controller_layers;
-    let mut rates_per_mille = [0u32; 4];
-    for l in 0..layers {
-        let neurons = if l < estimator_layers { estimator_sizes[l] } else { controller_sizes[l - estimator_layers] };
-        rates_per_mille[l] = (u64::from(spikes[l]) * 1000 / (steps as u64 * neurons as u64).max(1)) as u32;
-    }
-    Run {
-        instructions_per_step: (ticks * u64::from(INSTRUCTIONS_PER_TICK) / steps.max(1) as u64) as u32,
-        rates_per_mille,
-        layers,
-        max_error_scaled: worst,
+impl SysTickClock {
+    fn new() -> Self {
+        SysTickClock { last: SYST::get_current(), instructions: 0 }
     }
 }
 
-/// Runs `runtime` alone over the columns `first..first + count` of `flight` scaled by `gain`:
-/// (instructions per step, mean spike rate over its hidden neurons in ‰).
-fn network_run<R: NetworkRuntime>(
-    runtime: &mut R,
-    flight: &[f32],
-    stride: usize,
-    first: usize,
-    count: usize,
-    gain: f32,
-    steps: usize,
-) -> (u32, u32) {
-    runtime.reset();
-    let mut input = [0.0_f32; 16];
-    let mut output = [0.0_f32; 16];
-    let (mut ticks, mut spikes, mut neurons_steps) = (0u64, 0u64, 0u64);
-    for k in 0..steps.min(flight.len() / stride) {
-        let row = &flight[k * stride..(k + 1) * stride];
-        for (x, v) in input.iter_mut().zip(&row[first..first + count]) {
-            *x = v * gain;
-        }
-        let start = SYST::get_current();
-        runtime.step(&input[..count], &mut output);
-        ticks += u64::from(ticks_since(start));
-        for l in 0..4 {
-            spikes += runtime.activity(l) as u64;
-        }
-        neurons_steps += 1;
+impl Clock for SysTickClock {
+    fn now(&mut self) -> u64 {
+        let current = SYST::get_current();
+        let elapsed = self.last.wrapping_sub(current) & 0x00FF_FFFF;
+        self.last = current;
+        self.instructions += u64::from(elapsed) * u64::from(INSTRUCTIONS_PER_TICK);
+        self.instructions
     }
-    let instructions = (ticks * u64::from(INSTRUCTIONS_PER_TICK) / neurons_steps.max(1)) as u32;
-    (instructions, spikes as u32)
 }
 
-/// The cost at the input gain that brings the network's mean spike rate to `target` ‰.
-fn at_rate<R: NetworkRuntime>(
-    runtime: &mut R,
-    neurons: usize,
-    flight: &[f32],
-    stride: usize,
-    first: usize,
-    count: usize,
-    target: u32,
-) -> (u32, u32) {
-    const STEPS: usize = 300;
-    let rate = |runtime: &mut R, gain: f32| {
-        let (_, spikes) = network_run(runtime, flight, stride, first, count, gain, STEPS);
-        (u64::from(spikes) * 1000 / (STEPS as u64 * neurons as u64)) as u32
-    };
-    let (mut low, mut high) = (0.0_f32, 8.0_f32);
-    if target > 0 {
-        for _ in 0..14 {
-            let middle = 0.5 * (low + high);
-            if rate(runtime, middle) < target { low = middle } else { high = middle }
-        }
-    }
-    let gain = if target == 0 { 0.0 } else { 0.5 * (low + high) };
-    let (instructions, _) = network_run(runtime, flight, stride, first, count, gain, STEPS);
-    (instructions, rate(runtime, gain))
+fn percent(per_mille: u32) -> (u32, u32) {
+    (per_mille / 10, per_mille % 10)
 }
 
-fn report(name: &str, run: &Run, ram_bytes: usize) {
-    let r = &run.rates_per_mille;
+fn report(name: &str, profile: &CascadeProfile, ram_bytes: usize) {
     hprintln!(
-        "{:<18} {:>8} instructions/step  spike rates {}.{}% {}.{}% {}.{}% {}.{}%  RAM {} B  max |error| {:e}",
+        "{:<18} {:>8} instructions/step  RAM {} B  max |error| {:e} (scaled)",
         name,
-        run.instructions_per_step,
-        r[0] / 10,
-        r[0] % 10,
-        r[1] / 10,
-        r[1] % 10,
-        r[2] / 10,
-        r[2] % 10,
-        r[3] / 10,
-        r[3] % 10,
+        profile.ticks_per_step,
         ram_bytes,
-        run.max_error_scaled
+        profile.max_error_scaled
     );
-    let _ = run.layers;
+    for (network, rates) in [("estimator", &profile.estimator), ("controller", &profile.controller)] {
+        for (layer, rate) in rates.per_mille[..rates.layers].iter().enumerate() {
+            let (whole, tenth) = percent(*rate);
+            hprintln!("{:<18}   {} layer {} spike rate {}.{}%", "", network, layer, whole, tenth);
+        }
+    }
 }
 
 fn f32s(blob: &'static Aligned<[u8]>) -> &'static [f32] {
@@ -232,7 +112,7 @@ fn main() -> ! {
         Err(e) => {
             hprintln!("artifact refused: {}", e);
             debug::exit(debug::EXIT_FAILURE);
-            loop {}
+            halt()
         }
     };
     let (estimator, controller) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
@@ -257,32 +137,39 @@ fn main() -> ! {
             Cascade::new(e, c, cpg, servos)
         }};
     }
-    let flight = f32s(SNN_FLIGHT);
-    let mut event = cascade!(Event);
+    let flight = Flight::new(f32s(SNN_FLIGHT), SNN_CTRL_INPUTS, SNN_CTRL_OUTPUTS).unwrap();
+    let mut clock = SysTickClock::new();
     let ram = size_of::<
         Cascade<NetworkEstimator<'_, Event<'_, SNN_EST_NEURONS>>, NetworkController<'_, Event<'_, SNN_CTRL_NEURONS>>>,
     >();
-    report("event-driven SNN", &fly(&mut event, flight, SNN_CTRL_INPUTS, SNN_CTRL_OUTPUTS, 1.0), ram);
-    let mut dense = cascade!(Dense);
-    report("dense SNN", &fly(&mut dense, flight, SNN_CTRL_INPUTS, SNN_CTRL_OUTPUTS, 1.0), ram);
-    hprintln!("event-driven SNN across spike rates (each network's inputs scaled):");
-    let stride = 8 + SNN_CTRL_INPUTS + SNN_CTRL_OUTPUTS;
+    report("event-driven SNN", &profile_cascade(&mut cascade!(Event), &flight, &mut clock), ram);
+    report("dense SNN", &profile_cascade(&mut cascade!(Dense), &flight, &mut clock), ram);
+    hprintln!("event-driven SNN across spike rates (each network's recorded inputs scaled):");
+    let mut est = Event::<SNN_EST_NEURONS>::new(estimator, LifArrays::new()).unwrap();
+    let mut ctrl = Event::<SNN_CTRL_NEURONS>::new(controller, LifArrays::new()).unwrap();
     for target_per_mille in [0u32, 50, 100, 200] {
-        let mut est = Event::<SNN_EST_NEURONS>::new(estimator, LifArrays::new()).unwrap();
-        let mut ctrl = Event::<SNN_CTRL_NEURONS>::new(controller, LifArrays::new()).unwrap();
-        let (e_cost, e_rate) = at_rate(&mut est, estimator.hidden_neurons(), flight, stride, 0, 6, target_per_mille);
-        let (c_cost, c_rate) =
-            at_rate(&mut ctrl, controller.hidden_neurons(), flight, stride, 8, SNN_CTRL_INPUTS, target_per_mille);
+        let e =
+            profile_at_rate(&mut est, &estimator, &flight, Feed::Estimator, target_per_mille, RATE_STEPS, &mut clock);
+        let c = profile_at_rate(
+            &mut ctrl,
+            &controller,
+            &flight,
+            Feed::Controller,
+            target_per_mille,
+            RATE_STEPS,
+            &mut clock,
+        );
+        let ((ew, et), (cw, ct)) = (percent(e.rate_per_mille), percent(c.rate_per_mille));
         hprintln!(
             "  target {}%: estimator {} + controller {} = {} instructions/step (rates {}.{}% / {}.{}%)",
             target_per_mille / 10,
-            e_cost,
-            c_cost,
-            e_cost + c_cost,
-            e_rate / 10,
-            e_rate % 10,
-            c_rate / 10,
-            c_rate % 10
+            e.ticks_per_step,
+            c.ticks_per_step,
+            e.ticks_per_step + c.ticks_per_step,
+            ew,
+            et,
+            cw,
+            ct
         );
     }
 
@@ -309,15 +196,23 @@ fn main() -> ! {
                 NetworkController<'_, DenseAnn<'_, AnnArrays<ANN_CTRL_NEURONS>>>,
             >,
         >();
-        report("dense ANN", &fly(&mut ann, f32s(ANN_FLIGHT), ANN_CTRL_INPUTS, ANN_CTRL_OUTPUTS, 1.0), ram);
+        let flight = Flight::new(f32s(ANN_FLIGHT), ANN_CTRL_INPUTS, ANN_CTRL_OUTPUTS).unwrap();
+        report("dense ANN", &profile_cascade(&mut ann, &flight, &mut clock), ram);
     }
     debug::exit(debug::EXIT_SUCCESS);
-    loop {}
+    halt()
 }
 
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo) -> ! {
     hprintln!("panic: {}", info);
     debug::exit(debug::EXIT_FAILURE);
-    loop {}
+    halt()
+}
+
+/// After semihosting exit (which QEMU honours at once).
+fn halt() -> ! {
+    loop {
+        cortex_m::asm::wfi();
+    }
 }

@@ -1,0 +1,427 @@
+//! What one control step of the cascade costs and how active its networks are, over a
+//! recorded flight. One measurement serves the firmware (SysTick on the emulated
+//! Cortex-M7) and the host benchmark (wall clock): only the [`Clock`] differs.
+//!
+//! The flight is the exporter's parity vector flattened into `f32` rows ([`flight_rows`]):
+//! per step 6 IMU values, 2 references (NaN when absent), the controller inputs the trained
+//! cascade assembled, and the controller outputs the trained model computed.
+
+use crate::artifact::{MAX_LAYERS, Network};
+use crate::cascade::{Cascade, NetworkController, NetworkEstimator};
+use crate::flight::ImuSample;
+use crate::runtime::{MAX_IO, NetworkRuntime};
+use crate::stack::References;
+
+/// A monotonic tick counter (cycles, instructions or nanoseconds).
+pub trait Clock {
+    fn now(&mut self) -> u64;
+}
+
+/// IMU columns and references lead every row.
+const LEADING: usize = 8;
+
+/// A flattened parity flight, checked once.
+#[derive(Debug, Clone, Copy)]
+pub struct Flight<'a> {
+    rows: &'a [f32],
+    controller_inputs: usize,
+    controller_outputs: usize,
+}
+
+/// Which network a per-network measurement feeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Feed {
+    /// The six IMU columns.
+    Estimator,
+    /// The controller inputs the trained cascade assembled.
+    Controller,
+}
+
+impl<'a> Flight<'a> {
+    /// `None` when `rows` is not a whole number of rows of this layout.
+    pub fn new(rows: &'a [f32], controller_inputs: usize, controller_outputs: usize) -> Option<Self> {
+        let stride = LEADING + controller_inputs + controller_outputs;
+        (controller_inputs <= MAX_IO && controller_outputs <= MAX_IO && rows.len().is_multiple_of(stride))
+            .then_some(Flight { rows, controller_inputs, controller_outputs })
+    }
+
+    fn stride(&self) -> usize {
+        LEADING + self.controller_inputs + self.controller_outputs
+    }
+
+    /// Recorded steps.
+    pub fn steps(&self) -> usize {
+        self.rows.len() / self.stride()
+    }
+
+    fn row(&self, step: usize) -> &'a [f32] {
+        let stride = self.stride();
+        &self.rows[step * stride..(step + 1) * stride]
+    }
+
+    /// The IMU sample of `step`.
+    pub fn imu(&self, step: usize) -> ImuSample {
+        let row = self.row(step);
+        ImuSample { gyro_dps: [row[0], row[1], row[2]], acc_g: [row[3], row[4], row[5]] }
+    }
+
+    /// The references of `step`.
+    pub fn references(&self, step: usize) -> References {
+        let row = self.row(step);
+        let present = |v: f32| if v.is_nan() { None } else { Some(v) };
+        References { pitch_deg: present(row[6]), yaw_deg: present(row[7]) }
+    }
+
+    /// The inputs `feed` receives at `step`.
+    pub fn inputs(&self, feed: Feed, step: usize) -> &'a [f32] {
+        let row = self.row(step);
+        match feed {
+            Feed::Estimator => &row[..6],
+            Feed::Controller => &row[LEADING..LEADING + self.controller_inputs],
+        }
+    }
+
+    /// The controller outputs the trained model computed at `step`.
+    pub fn expected(&self, step: usize) -> &'a [f32] {
+        &self.row(step)[LEADING + self.controller_inputs..]
+    }
+}
+
+/// Mean spikes (or active ReLU units) per neuron and step, per hidden layer, in ‰.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Rates {
+    pub per_mille: [u32; MAX_LAYERS],
+    pub layers: usize,
+}
+
+/// Spike counts accumulated over steps.
+#[derive(Clone, Copy)]
+struct Activity {
+    counts: [u64; MAX_LAYERS],
+    steps: u64,
+}
+
+impl Activity {
+    const fn new() -> Self {
+        Activity { counts: [0; MAX_LAYERS], steps: 0 }
+    }
+
+    fn record<R: NetworkRuntime>(&mut self, runtime: &R, network: &Network<'_>) {
+        for (count, layer) in self.counts.iter_mut().zip(0..network.layers().len()) {
+            *count += runtime.activity(layer) as u64;
+        }
+        self.steps += 1;
+    }
+
+    fn rates(&self, network: &Network<'_>) -> Rates {
+        let mut rates = Rates { layers: network.layers().len(), ..Rates::default() };
+        for ((rate, count), layer) in rates.per_mille.iter_mut().zip(self.counts).zip(network.layers()) {
+            *rate = (count * 1000 / (self.steps * layer.neurons as u64).max(1)) as u32;
+        }
+        rates
+    }
+
+    /// Over every hidden neuron of the network, ‰.
+    fn overall(&self, network: &Network<'_>) -> u32 {
+        let total: u64 = self.counts.iter().sum();
+        (total * 1000 / (self.steps * network.hidden_neurons() as u64).max(1)) as u32
+    }
+}
+
+/// One cascade flown over a flight.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CascadeProfile {
+    pub ticks_per_step: u64,
+    pub estimator: Rates,
+    pub controller: Rates,
+    /// Largest `|output − trained output| · output scale` over the flight and outputs.
+    pub max_error_scaled: f32,
+}
+
+/// Flies the whole cascade (estimator, controller, CPG, servos) over `flight` from its
+/// current state, timing each step.
+pub fn profile_cascade<E: NetworkRuntime, C: NetworkRuntime, K: Clock>(
+    cascade: &mut Cascade<NetworkEstimator<'_, E>, NetworkController<'_, C>>,
+    flight: &Flight<'_>,
+    clock: &mut K,
+) -> CascadeProfile {
+    let (estimator, controller) = (*cascade.estimator.network(), *cascade.controller.network());
+    let (mut estimator_activity, mut controller_activity) = (Activity::new(), Activity::new());
+    let (mut ticks, mut worst) = (0u64, 0.0_f32);
+    for step in 0..flight.steps() {
+        let (imu, references) = (flight.imu(step), flight.references(step));
+        let start = clock.now();
+        let output = cascade.step(&imu, &references);
+        ticks += clock.now().wrapping_sub(start);
+        estimator_activity.record(cascade.estimator.runtime(), &estimator);
+        controller_activity.record(cascade.controller.runtime(), &controller);
+        for (o, expected) in flight.expected(step).iter().enumerate().take(controller.outputs()) {
+            let value = output.command.output(controller.output_channel(o)).unwrap_or(f32::NAN);
+            worst = worst.max(((value - expected) * controller.output_scale[o]).abs());
+        }
+    }
+    CascadeProfile {
+        ticks_per_step: ticks / flight.steps().max(1) as u64,
+        estimator: estimator_activity.rates(&estimator),
+        controller: controller_activity.rates(&controller),
+        max_error_scaled: worst,
+    }
+}
+
+/// One network alone over a flight's inputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NetworkProfile {
+    pub ticks_per_step: u64,
+    /// Over all its hidden neurons, ‰.
+    pub rate_per_mille: u32,
+    /// The factor the recorded inputs were multiplied by.
+    pub input_gain: f32,
+}
+
+/// Runs `runtime` (for `network`) from reset over the first `steps` steps of `feed`, the
+/// inputs multiplied by `input_gain`.
+pub fn profile_network<R: NetworkRuntime, K: Clock>(
+    runtime: &mut R,
+    network: &Network<'_>,
+    flight: &Flight<'_>,
+    feed: Feed,
+    input_gain: f32,
+    steps: usize,
+    clock: &mut K,
+) -> NetworkProfile {
+    runtime.reset();
+    let (mut input, mut output) = ([0.0_f32; MAX_IO], [0.0_f32; MAX_IO]);
+    let mut activity = Activity::new();
+    let mut ticks = 0u64;
+    for step in 0..steps.min(flight.steps()) {
+        let recorded = flight.inputs(feed, step);
+        for (x, v) in input.iter_mut().zip(recorded) {
+            *x = v * input_gain;
+        }
+        let start = clock.now();
+        runtime.step(&input[..recorded.len()], &mut output[..network.outputs()]);
+        ticks += clock.now().wrapping_sub(start);
+        activity.record(runtime, network);
+    }
+    NetworkProfile {
+        ticks_per_step: ticks / activity.steps.max(1),
+        rate_per_mille: activity.overall(network),
+        input_gain,
+    }
+}
+
+/// [`profile_network`] at the input gain (found by bisection over `0..=8`) that brings the
+/// mean spike rate closest to `target_per_mille`; gain 0 for a target of 0.
+pub fn profile_at_rate<R: NetworkRuntime, K: Clock>(
+    runtime: &mut R,
+    network: &Network<'_>,
+    flight: &Flight<'_>,
+    feed: Feed,
+    target_per_mille: u32,
+    steps: usize,
+    clock: &mut K,
+) -> NetworkProfile {
+    let mut rate =
+        |runtime: &mut R, gain: f32| profile_network(runtime, network, flight, feed, gain, steps, clock).rate_per_mille;
+    let gain = if target_per_mille == 0 {
+        0.0
+    } else {
+        let (mut low, mut high) = (0.0_f32, 8.0_f32);
+        for _ in 0..14 {
+            let middle = 0.5 * (low + high);
+            if rate(runtime, middle) < target_per_mille {
+                low = middle;
+            } else {
+                high = middle;
+            }
+        }
+        0.5 * (low + high)
+    };
+    profile_network(runtime, network, flight, feed, gain, steps, clock)
+}
+
+/// Why a parity CSV could not be flattened.
+#[cfg(feature = "alloc")]
+#[derive(Debug, Clone, PartialEq)]
+pub enum ParityCsvError {
+    /// A column the flight needs is absent from the header.
+    MissingColumn(alloc::string::String),
+    /// The header's controller columns disagree with the artifact.
+    ControllerColumns { kind: &'static str, expected: usize, found: usize },
+    /// A cell that is not a number (1-based line).
+    Cell { line: usize, column: alloc::string::String },
+}
+
+#[cfg(feature = "alloc")]
+impl core::fmt::Display for ParityCsvError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ParityCsvError::MissingColumn(c) => write!(f, "no column `{c}` in the header"),
+            ParityCsvError::ControllerColumns { kind, expected, found } => {
+                write!(f, "{found} `ctrl_{kind}_*` columns, the artifact's controller has {expected}")
+            }
+            ParityCsvError::Cell { line, column } => write!(f, "line {line}, column `{column}`: not a number"),
+        }
+    }
+}
+
+/// Flattens the first `steps` rows of an exported parity CSV (`snn-train export`) into
+/// [`Flight`] rows for a controller with these many inputs and outputs.
+#[cfg(feature = "alloc")]
+pub fn flight_rows(
+    csv: &str,
+    controller_inputs: usize,
+    controller_outputs: usize,
+    steps: usize,
+) -> Result<alloc::vec::Vec<f32>, ParityCsvError> {
+    use alloc::string::ToString;
+    use alloc::vec::Vec;
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let column = |name: &str| {
+        header.iter().position(|h| *h == name).ok_or_else(|| ParityCsvError::MissingColumn(name.to_string()))
+    };
+    let mut columns = Vec::new();
+    for imu in ["gyro_x_dps", "gyro_y_dps", "gyro_z_dps", "acc_x_g", "acc_y_g", "acc_z_g"] {
+        columns.push(column(&alloc::format!("est_in_{imu}"))?);
+    }
+    columns.push(column("ref_pitch_deg")?);
+    columns.push(column("ref_yaw_deg")?);
+    for (kind, expected) in [("in", controller_inputs), ("out", controller_outputs)] {
+        let prefix = alloc::format!("ctrl_{kind}_");
+        let found: Vec<usize> = (0..header.len()).filter(|&i| header[i].starts_with(&prefix)).collect();
+        if found.len() != expected {
+            return Err(ParityCsvError::ControllerColumns { kind, expected, found: found.len() });
+        }
+        columns.extend(found);
+    }
+    let mut rows = Vec::with_capacity(steps * columns.len());
+    for (index, line) in lines.take(steps).enumerate() {
+        let cells: Vec<&str> = line.split(',').collect();
+        for &c in &columns {
+            // An empty cell is an absent reference.
+            let number = |cell: &&str| if cell.is_empty() { Some(f32::NAN) } else { cell.parse::<f32>().ok() };
+            let value = cells
+                .get(c)
+                .and_then(number)
+                .ok_or_else(|| ParityCsvError::Cell { line: index + 2, column: header[c].to_string() })?;
+            rows.push(value);
+        }
+    }
+    Ok(rows)
+}
+
+#[cfg(all(test, feature = "alloc"))]
+mod tests {
+    use alloc::string::String;
+    use alloc::vec;
+    use alloc::vec::Vec;
+    use core::fmt::Write;
+
+    use super::*;
+    use crate::artifact::{Artifact, Channel, LayerSpec, NetworkSpec, NeuronKind, build};
+    use crate::runtime::{DenseSnn, EventSnn, LifVecs};
+
+    /// One tick per reading: every timed step costs exactly one tick.
+    struct Counter(u64);
+
+    impl Clock for Counter {
+        fn now(&mut self) -> u64 {
+            self.0 += 1;
+            self.0
+        }
+    }
+
+    fn network_words() -> Vec<u32> {
+        // Input weights spread over a range, so the spike rate rises with the input gain.
+        let neurons = 20;
+        let input_by_source = (0..6 * neurons).map(|i| 0.02 + 0.01 * (i % neurons) as f32).collect();
+        let spec = NetworkSpec {
+            kind: NeuronKind::Spiking,
+            input_channels: vec![
+                Channel::GyroX,
+                Channel::GyroY,
+                Channel::GyroZ,
+                Channel::AccX,
+                Channel::AccY,
+                Channel::AccZ,
+            ],
+            output_channels: vec![Channel::Roll, Channel::Pitch, Channel::YawRate],
+            input_scale: vec![1.0; 6],
+            output_scale: vec![1.0; 3],
+            layers: vec![LayerSpec {
+                neurons,
+                input_by_source,
+                recurrent_by_source: None,
+                current_leak: vec![0.5; neurons],
+                voltage_leak: vec![0.9; neurons],
+                threshold: vec![1.0; neurons],
+            }],
+            readout_by_source: vec![0.1; 3 * neurons],
+        };
+        build(&[spec]).chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect()
+    }
+
+    fn parity_csv(steps: usize) -> String {
+        let mut csv = String::from(
+            "step,ref_pitch_deg,ref_yaw_deg,est_in_gyro_x_dps,est_in_gyro_y_dps,est_in_gyro_z_dps,\
+             est_in_acc_x_g,est_in_acc_y_g,est_in_acc_z_g,est_out_roll_deg,ctrl_in_ref_pitch_deg,ctrl_out_offset_pitch_deg\n",
+        );
+        for k in 0..steps {
+            let x = k as f32;
+            writeln!(csv, "{k},-20,,{x},1,2,0.5,0,1,9,-20,{}", 0.25 * x).unwrap();
+        }
+        csv
+    }
+
+    #[test]
+    fn parity_csv_flattens_into_rows_of_the_documented_layout() {
+        let rows = flight_rows(&parity_csv(5), 1, 1, 3).unwrap();
+        let flight = Flight::new(&rows, 1, 1).unwrap();
+        assert_eq!(flight.steps(), 3);
+        assert_eq!(flight.imu(2), ImuSample { gyro_dps: [2.0, 1.0, 2.0], acc_g: [0.5, 0.0, 1.0] });
+        assert_eq!(flight.references(1), References { pitch_deg: Some(-20.0), yaw_deg: None });
+        assert_eq!(flight.inputs(Feed::Controller, 0), &[-20.0]);
+        assert_eq!(flight.inputs(Feed::Estimator, 1), &[1.0, 1.0, 2.0, 0.5, 0.0, 1.0]);
+        assert_eq!(flight.expected(2), &[0.5]);
+        assert!(Flight::new(&rows[1..], 1, 1).is_none());
+    }
+
+    #[test]
+    fn parity_csv_errors_name_the_column_and_line() {
+        assert_eq!(
+            flight_rows(&parity_csv(2), 2, 1, 2),
+            Err(ParityCsvError::ControllerColumns { kind: "in", expected: 2, found: 1 })
+        );
+        let no_reference = parity_csv(2).replacen("ref_yaw_deg", "yaw", 1);
+        assert_eq!(flight_rows(&no_reference, 1, 1, 2), Err(ParityCsvError::MissingColumn("ref_yaw_deg".into())));
+        let bad_cell = parity_csv(3).replacen("1,-20,,1,", "1,-20,,one,", 1);
+        let error = flight_rows(&bad_cell, 1, 1, 3).unwrap_err();
+        assert_eq!(error, ParityCsvError::Cell { line: 3, column: "est_in_gyro_x_dps".into() });
+    }
+
+    #[test]
+    fn network_profile_counts_ticks_spikes_and_finds_the_target_rate() {
+        let words = network_words();
+        let network = Artifact::parse(bytemuck::cast_slice(&words)).unwrap().estimator().unwrap();
+        let rows: Vec<f32> = (0..400)
+            .flat_map(|k| {
+                let s = libm::sinf(k as f32 * 0.3);
+                [s, 1.0, -s, 0.5, 0.2, 1.0, f32::NAN, f32::NAN, 0.0, 0.0]
+            })
+            .collect();
+        let flight = Flight::new(&rows, 1, 1).unwrap();
+        let mut event = EventSnn::new(network, LifVecs::new(20)).unwrap();
+        let mut dense = DenseSnn::new(network, LifVecs::new(20)).unwrap();
+        let silent = profile_network(&mut event, &network, &flight, Feed::Estimator, 0.0, 300, &mut Counter(0));
+        assert_eq!((silent.ticks_per_step, silent.rate_per_mille), (1, 0));
+        for target in [50, 100, 200] {
+            let found = profile_at_rate(&mut event, &network, &flight, Feed::Estimator, target, 300, &mut Counter(0));
+            assert!(found.rate_per_mille.abs_diff(target) <= 10, "target {target}‰: {found:?}");
+            // The dense runtime fires the same spikes at the same gain.
+            let twin =
+                profile_network(&mut dense, &network, &flight, Feed::Estimator, found.input_gain, 300, &mut Counter(0));
+            assert_eq!(twin.rate_per_mille, found.rate_per_mille);
+        }
+    }
+}
