@@ -40,14 +40,54 @@ fn unscale_output(network: &Network<'_>, output: &mut [f32]) {
     }
 }
 
-/// `acc += u · row` for every source `j` with weight row `rows[j]`.
+// The projections add weight rows four sources at a time, four neurons at a time: the
+// accumulators stay in registers across the four rows. Each sum still adds the rows in
+// source order, one at a time, so it rounds exactly as a row-by-row loop would — the dense
+// and event-driven runtimes agree bit for bit (a zero spike adds an exact zero).
+
+/// `acc[k] = (((acc[k] + t₀) + t₁) + t₂) + t₃` with `tⱼ = uⱼ · rowsⱼ[k]`, or the bare weight
+/// `rowsⱼ[k]` for spike-driven rows (`SCALED = false`). Every row is `acc.len()` long.
+#[inline(always)]
+fn add_four_rows<const SCALED: bool>(acc: &mut [f32], rows: [&[f32]; 4], u: [f32; 4]) {
+    let term = |j: usize, w: f32| if SCALED { u[j] * w } else { w };
+    let (acc_blocks, acc_tail) = acc.as_chunks_mut::<4>();
+    let [(r0, t0), (r1, t1), (r2, t2), (r3, t3)] = rows.map(|r| r.as_chunks::<4>());
+    for ((((a, w0), w1), w2), w3) in acc_blocks.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3) {
+        for i in 0..4 {
+            a[i] = (((a[i] + term(0, w0[i])) + term(1, w1[i])) + term(2, w2[i])) + term(3, w3[i]);
+        }
+    }
+    for ((((a, w0), w1), w2), w3) in acc_tail.iter_mut().zip(t0).zip(t1).zip(t2).zip(t3) {
+        *a = (((*a + term(0, *w0)) + term(1, *w1)) + term(2, *w2)) + term(3, *w3);
+    }
+}
+
+/// `acc[k] += u · row[k]` (or `row[k]`).
+#[inline(always)]
+fn add_row<const SCALED: bool>(acc: &mut [f32], row: &[f32], u: f32) {
+    for (a, w) in acc.iter_mut().zip(row) {
+        *a += if SCALED { u * w } else { *w };
+    }
+}
+
+/// `acc += u · row` for every source `j` with weight row `rows[j]` (by source, each
+/// `acc.len()` long).
 #[inline(always)]
 fn add_rows_dense(acc: &mut [f32], sources: &[f32], rows: &[f32]) {
     let n = acc.len();
-    for (u, row) in sources.iter().zip(rows.chunks_exact(n)) {
-        for (a, w) in acc.iter_mut().zip(row) {
-            *a += u * w;
-        }
+    if n == 0 {
+        return;
+    }
+    let mut rows = rows.chunks_exact(n);
+    let (groups, rest) = sources.as_chunks::<4>();
+    for u in groups {
+        let (Some(r0), Some(r1), Some(r2), Some(r3)) = (rows.next(), rows.next(), rows.next(), rows.next()) else {
+            return;
+        };
+        add_four_rows::<true>(acc, [r0, r1, r2, r3], *u);
+    }
+    for (u, row) in rest.iter().zip(rows) {
+        add_row::<true>(acc, row, *u);
     }
 }
 
@@ -55,12 +95,16 @@ fn add_rows_dense(acc: &mut [f32], sources: &[f32], rows: &[f32]) {
 #[inline(always)]
 fn add_rows_listed(acc: &mut [f32], active: &[u16], rows: &[f32]) {
     let n = acc.len();
-    for &j in active {
-        let start = j as usize * n;
-        if let Some(row) = rows.get(start..start + n) {
-            for (a, w) in acc.iter_mut().zip(row) {
-                *a += w;
-            }
+    let row = |j: u16| rows.get(j as usize * n..(j as usize + 1) * n);
+    let (groups, rest) = active.as_chunks::<4>();
+    for g in groups {
+        if let (Some(r0), Some(r1), Some(r2), Some(r3)) = (row(g[0]), row(g[1]), row(g[2]), row(g[3])) {
+            add_four_rows::<false>(acc, [r0, r1, r2, r3], [1.0; 4]);
+        }
+    }
+    for &j in rest {
+        if let Some(r) = row(j) {
+            add_row::<false>(acc, r, 1.0);
         }
     }
 }
@@ -146,34 +190,45 @@ impl LifStorage for LifVecs {
     }
 }
 
-/// How a spiking runtime adds spike-driven rows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Drive {
-    Dense,
-    Event,
-}
-
-/// The LIF update of one layer after its input and recurrent currents are in `current`.
+/// The LIF update of one layer once this step's input and recurrent currents are added
+/// to `current`: `v = β·v + i`, spike where `v > θ`. The voltage is kept after the hard
+/// reset (0 where it spiked), which is `β·v·(1 − s)` of the next step; the current is kept
+/// already leaked (`α·i`), ready for the next step's rows. The 0/1 spike values are kept
+/// only for the dense runtime (`EVENT = false`), which multiplies by them.
 #[inline(always)]
-fn fire(layer: &Layer<'_>, current: &[f32], voltage: &mut [f32], spikes: &mut [f32], active: &mut [u16]) -> usize {
+fn fire<const EVENT: bool>(
+    layer: &Layer<'_>,
+    current: &mut [f32],
+    voltage: &mut [f32],
+    spikes: &mut [f32],
+    active: &mut [u16],
+) -> usize {
     let mut count = 0;
-    for k in 0..layer.neurons {
-        voltage[k] = layer.voltage_leak[k] * voltage[k] * (1.0 - spikes[k]) + current[k];
-        let spike = voltage[k] > layer.threshold[k];
-        spikes[k] = if spike { 1.0 } else { 0.0 };
+    let leaks = layer.current_leak.iter().zip(layer.voltage_leak);
+    let state = current.iter_mut().zip(voltage.iter_mut()).zip(spikes.iter_mut());
+    for (k, (((i, v), s), ((alpha, beta), theta))) in state.zip(leaks.zip(layer.threshold)).enumerate() {
+        let potential = beta * *v + *i;
+        let spike = potential > *theta;
+        *v = if spike { 0.0 } else { potential };
+        if !EVENT {
+            *s = if spike { 1.0 } else { 0.0 };
+        }
+        *i *= alpha;
         if spike {
-            active[count] = k as u16;
+            if let Some(slot) = active.get_mut(count) {
+                *slot = k as u16;
+            }
             count += 1;
         }
     }
     count
 }
 
-fn spiking_step<S: LifStorage>(
+/// One step of a spiking network; `EVENT` picks the event-driven projections.
+fn spiking_step<const EVENT: bool, S: LifStorage>(
     network: &Network<'_>,
     storage: &mut S,
     active_len: &mut [usize; MAX_LAYERS],
-    drive: Drive,
     input: &[f32],
     output: &mut [f32],
 ) {
@@ -185,32 +240,27 @@ fn spiking_step<S: LifStorage>(
     for (index, layer) in network.layers().iter().enumerate() {
         let n = layer.neurons;
         let range = base..base + n;
-        // Leak, then the input projection: dense for real-valued input, by spike otherwise.
-        for (i, a) in current[range.clone()].iter_mut().zip(layer.current_leak) {
-            *i *= a;
-        }
-        match (previous, drive) {
-            (None, _) => add_rows_dense(&mut current[range.clone()], x, layer.input_by_source),
-            (Some((below, below_n)), Drive::Dense) => {
-                add_rows_dense(&mut current[range.clone()], &spikes[below..below + below_n], layer.input_by_source)
+        let acc = &mut current[range.clone()];
+        // Onto the already leaked current: the input projection (dense for real-valued
+        // input, by spike otherwise), then the layer's own spikes of the previous step
+        // through R.
+        match previous {
+            None => add_rows_dense(acc, x, layer.input_by_source),
+            Some((below, _)) if EVENT => {
+                add_rows_listed(acc, &active[below..below + active_len[index - 1]], layer.input_by_source)
             }
-            (Some((below, _)), Drive::Event) => {
-                let listed = &active[below..below + active_len[index - 1]];
-                add_rows_listed(&mut current[range.clone()], listed, layer.input_by_source)
-            }
+            Some((below, below_n)) => add_rows_dense(acc, &spikes[below..below + below_n], layer.input_by_source),
         }
-        // The layer's own spikes of the previous step, through R.
         if let Some(recurrent) = layer.recurrent_by_source {
-            match drive {
-                Drive::Dense => add_rows_dense(&mut current[range.clone()], &spikes[range.clone()], recurrent),
-                Drive::Event => {
-                    add_rows_listed(&mut current[range.clone()], &active[base..base + active_len[index]], recurrent)
-                }
+            if EVENT {
+                add_rows_listed(acc, &active[base..base + active_len[index]], recurrent);
+            } else {
+                add_rows_dense(acc, &spikes[range.clone()], recurrent);
             }
         }
-        active_len[index] = fire(
+        active_len[index] = fire::<EVENT>(
             layer,
-            &current[range.clone()],
+            &mut current[range.clone()],
             &mut voltage[range.clone()],
             &mut spikes[range.clone()],
             &mut active[range],
@@ -222,12 +272,11 @@ fn spiking_step<S: LifStorage>(
     let (last_base, last_n) = previous.unwrap_or((0, 0));
     let y = &mut output[..network.outputs()];
     y.fill(0.0);
-    match drive {
-        Drive::Dense => add_rows_dense(y, &spikes[last_base..last_base + last_n], network.readout_by_source),
-        Drive::Event => {
-            let last = network.layers().len() - 1;
-            add_rows_listed(y, &active[last_base..last_base + active_len[last]], network.readout_by_source)
-        }
+    if EVENT {
+        let last = network.layers().len().saturating_sub(1);
+        add_rows_listed(y, &active[last_base..last_base + active_len[last]], network.readout_by_source);
+    } else {
+        add_rows_dense(y, &spikes[last_base..last_base + last_n], network.readout_by_source);
     }
     unscale_output(network, y);
 }
@@ -242,7 +291,7 @@ fn reset_lif<S: LifStorage>(storage: &mut S, active_len: &mut [usize; MAX_LAYERS
 }
 
 macro_rules! spiking_runtime {
-    ($(#[$doc:meta])* $name:ident, $drive:expr) => {
+    ($(#[$doc:meta])* $name:ident, $event:literal) => {
         $(#[$doc])*
         #[derive(Debug, Clone)]
         pub struct $name<'a, S> {
@@ -263,7 +312,7 @@ macro_rules! spiking_runtime {
 
         impl<S: LifStorage> NetworkRuntime for $name<'_, S> {
             fn step(&mut self, input: &[f32], output: &mut [f32]) {
-                spiking_step(&self.network, &mut self.storage, &mut self.active_len, $drive, input, output);
+                spiking_step::<$event, S>(&self.network, &mut self.storage, &mut self.active_len, input, output);
             }
 
             fn reset(&mut self) {
@@ -280,14 +329,14 @@ macro_rules! spiking_runtime {
 spiking_runtime!(
     /// The dense SNN runtime: every weight every step.
     DenseSnn,
-    Drive::Dense
+    false
 );
 
 spiking_runtime!(
     /// The event-driven SNN runtime: spike-driven projections add only the weight rows of
     /// the neurons that spiked.
     EventSnn,
-    Drive::Event
+    true
 );
 
 /// Where the ANN runtime keeps its hidden values: `(hidden, pre-activations)`.
