@@ -10,8 +10,8 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use snn_infer::artifact::{Artifact, NeuronKind};
-use snn_infer::profile::flight_rows;
+use snn_infer::artifact::{Artifact, Network, NeuronKind};
+use snn_infer::profile::{Feed, Flight, flight_rows, threshold_factor_for_rate};
 
 /// Flight steps embedded for the measurement.
 const STEPS: usize = 1000;
@@ -60,12 +60,41 @@ fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, 
         flight.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
     )
     .unwrap();
+    if kind == NeuronKind::Spiking {
+        rate_variants(&estimator, &controller, &flight, out, sizes);
+    }
     writeln!(sizes, "pub const {upper}_PRESENT: bool = true;").unwrap();
     writeln!(sizes, "pub const {upper}_EST_NEURONS: usize = {};", estimator.hidden_neurons()).unwrap();
     writeln!(sizes, "pub const {upper}_CTRL_NEURONS: usize = {};", controller.hidden_neurons()).unwrap();
     writeln!(sizes, "pub const {upper}_CTRL_INPUTS: usize = {};", controller.inputs()).unwrap();
     writeln!(sizes, "pub const {upper}_CTRL_OUTPUTS: usize = {};", controller.outputs()).unwrap();
     writeln!(sizes, "pub const {upper}_STEPS: usize = {steps};").unwrap();
+}
+
+/// Spike-rate targets of the event-driven sweep, ‰.
+const RATE_TARGETS: [u32; 3] = [50, 100, 200];
+
+/// For each target rate, the estimator and controller with their thresholds scaled to reach
+/// it on the embedded flight (equivalently, their weights divided), embedded as artifacts.
+fn rate_variants(estimator: &Network<'_>, controller: &Network<'_>, rows: &[f32], out: &Path, sizes: &mut String) {
+    let flight = Flight::new(rows, controller.inputs(), controller.outputs()).expect("whole rows");
+    writeln!(sizes, "static RATE_VARIANTS: [RateVariant; {}] = [", RATE_TARGETS.len()).unwrap();
+    for target in RATE_TARGETS {
+        let mut fields = Vec::new();
+        for (network, feed, part) in
+            [(estimator, Feed::Estimator, "estimator"), (controller, Feed::Controller, "controller")]
+        {
+            let (factor, bytes) = threshold_factor_for_rate(network, &flight, feed, target, flight.steps())
+                .unwrap_or_else(|e| panic!("{part} at {target}‰: {e}"));
+            let file = format!("rate{target}_{part}.snn");
+            std::fs::write(out.join(&file), bytes).unwrap();
+            fields.push(format!(
+                "{part}_threshold_factor: {factor:?}, {part}: &Aligned(*include_bytes!(concat!(env!(\"OUT_DIR\"), \"/{file}\")))"
+            ));
+        }
+        writeln!(sizes, "    RateVariant {{ target_per_mille: {target}, {} }},", fields.join(", ")).unwrap();
+    }
+    writeln!(sizes, "];").unwrap();
 }
 
 fn main() {

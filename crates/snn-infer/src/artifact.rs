@@ -398,6 +398,34 @@ pub struct NetworkSpec {
     pub readout_by_source: alloc::vec::Vec<f32>,
 }
 
+#[cfg(feature = "alloc")]
+impl From<&Network<'_>> for NetworkSpec {
+    /// The network as written, to write again (changed or not).
+    fn from(network: &Network<'_>) -> Self {
+        let channels = |codes: &[u32]| codes.iter().filter_map(|c| Channel::from_code(*c)).collect();
+        NetworkSpec {
+            kind: network.kind,
+            input_channels: channels(network.input_channels),
+            output_channels: channels(network.output_channels),
+            input_scale: network.input_scale.to_vec(),
+            output_scale: network.output_scale.to_vec(),
+            layers: network
+                .layers()
+                .iter()
+                .map(|l| LayerSpec {
+                    neurons: l.neurons,
+                    input_by_source: l.input_by_source.to_vec(),
+                    recurrent_by_source: l.recurrent_by_source.map(<[f32]>::to_vec),
+                    current_leak: l.current_leak.to_vec(),
+                    voltage_leak: l.voltage_leak.to_vec(),
+                    threshold: l.threshold.to_vec(),
+                })
+                .collect(),
+            readout_by_source: network.readout_by_source.to_vec(),
+        }
+    }
+}
+
 /// Writes an artifact of one or two networks (estimator first); [`Artifact::parse`] reads it.
 #[cfg(feature = "alloc")]
 pub fn build(networks: &[NetworkSpec]) -> alloc::vec::Vec<u8> {

@@ -210,34 +210,59 @@ pub fn profile_network<R: NetworkRuntime, K: Clock>(
     }
 }
 
-/// [`profile_network`] at the input gain (found by bisection over `0..=8`) that brings the
-/// mean spike rate closest to `target_per_mille`; gain 0 for a target of 0.
-pub fn profile_at_rate<R: NetworkRuntime, K: Clock>(
-    runtime: &mut R,
+/// A spiking network's artifact rewritten with every threshold multiplied by `factor` —
+/// for spike trains, the same as dividing all its weights by `factor`, since with a hard
+/// reset to zero the voltage is linear in the weights.
+#[cfg(feature = "alloc")]
+pub fn with_threshold_factor(network: &Network<'_>, factor: f32) -> alloc::vec::Vec<u8> {
+    let mut spec = crate::artifact::NetworkSpec::from(network);
+    for layer in &mut spec.layers {
+        layer.threshold.iter_mut().for_each(|t| *t *= factor);
+    }
+    crate::artifact::build(&[spec])
+}
+
+/// The threshold factor (bisected in log space over `1/64..=64`) that brings the mean spike
+/// rate of the event-driven runtime over the first `steps` of `feed` closest to
+/// `target_per_mille`, and the rewritten artifact ([`with_threshold_factor`]).
+#[cfg(feature = "alloc")]
+pub fn threshold_factor_for_rate(
     network: &Network<'_>,
     flight: &Flight<'_>,
     feed: Feed,
     target_per_mille: u32,
     steps: usize,
-    clock: &mut K,
-) -> NetworkProfile {
-    let mut rate =
-        |runtime: &mut R, gain: f32| profile_network(runtime, network, flight, feed, gain, steps, clock).rate_per_mille;
-    let gain = if target_per_mille == 0 {
-        0.0
-    } else {
-        let (mut low, mut high) = (0.0_f32, 8.0_f32);
-        for _ in 0..14 {
-            let middle = 0.5 * (low + high);
-            if rate(runtime, middle) < target_per_mille {
-                low = middle;
-            } else {
-                high = middle;
-            }
+) -> Result<(f32, alloc::vec::Vec<u8>), crate::artifact::ArtifactError> {
+    use crate::artifact::Artifact;
+    use crate::runtime::{EventSnn, LifVecs};
+    struct Untimed;
+    impl Clock for Untimed {
+        fn now(&mut self) -> u64 {
+            0
         }
-        0.5 * (low + high)
+    }
+    let rate = |factor: f32| -> Result<(u32, alloc::vec::Vec<u8>), crate::artifact::ArtifactError> {
+        let bytes = with_threshold_factor(network, factor);
+        let words: alloc::vec::Vec<u32> =
+            bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap_or([0; 4]))).collect();
+        let artifact = Artifact::parse(bytemuck::cast_slice(&words))?;
+        let scaled = artifact.estimator().ok_or(crate::artifact::ArtifactError::Malformed("network"))?;
+        let mut runtime = EventSnn::new(scaled, LifVecs::new(scaled.hidden_neurons()))?;
+        let profile = profile_network(&mut runtime, &scaled, flight, feed, 1.0, steps, &mut Untimed);
+        Ok((profile.rate_per_mille, bytes))
     };
-    profile_network(runtime, network, flight, feed, gain, steps, clock)
+    // A higher threshold, fewer spikes.
+    let (mut low, mut high) = (-6.0_f32, 6.0_f32); // log2 of the factor
+    for _ in 0..20 {
+        let middle = 0.5 * (low + high);
+        if rate(libm::exp2f(middle))?.0 > target_per_mille {
+            low = middle;
+        } else {
+            high = middle;
+        }
+    }
+    let factor = libm::exp2f(0.5 * (low + high));
+    Ok((factor, rate(factor)?.1))
 }
 
 /// Why a parity CSV could not be flattened.
@@ -401,7 +426,7 @@ mod tests {
     }
 
     #[test]
-    fn network_profile_counts_ticks_spikes_and_finds_the_target_rate() {
+    fn network_profile_counts_ticks_and_spikes_and_threshold_factors_reach_the_target_rate() {
         let words = network_words();
         let network = Artifact::parse(bytemuck::cast_slice(&words)).unwrap().estimator().unwrap();
         let rows: Vec<f32> = (0..400)
@@ -412,15 +437,19 @@ mod tests {
             .collect();
         let flight = Flight::new(&rows, 1, 1).unwrap();
         let mut event = EventSnn::new(network, LifVecs::new(20)).unwrap();
-        let mut dense = DenseSnn::new(network, LifVecs::new(20)).unwrap();
         let silent = profile_network(&mut event, &network, &flight, Feed::Estimator, 0.0, 300, &mut Counter(0));
         assert_eq!((silent.ticks_per_step, silent.rate_per_mille), (1, 0));
         for target in [50, 100, 200] {
-            let found = profile_at_rate(&mut event, &network, &flight, Feed::Estimator, target, 300, &mut Counter(0));
-            assert!(found.rate_per_mille.abs_diff(target) <= 10, "target {target}‰: {found:?}");
-            // The dense runtime fires the same spikes at the same gain.
-            let twin =
-                profile_network(&mut dense, &network, &flight, Feed::Estimator, found.input_gain, 300, &mut Counter(0));
+            let (factor, bytes) = threshold_factor_for_rate(&network, &flight, Feed::Estimator, target, 300).unwrap();
+            let words: Vec<u32> = bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect();
+            let scaled = Artifact::parse(bytemuck::cast_slice(&words)).unwrap().estimator().unwrap();
+            assert_eq!(scaled.layers()[0].threshold[3], network.layers()[0].threshold[3] * factor);
+            let mut event = EventSnn::new(scaled, LifVecs::new(20)).unwrap();
+            let mut dense = DenseSnn::new(scaled, LifVecs::new(20)).unwrap();
+            let found = profile_network(&mut event, &scaled, &flight, Feed::Estimator, 1.0, 300, &mut Counter(0));
+            assert!(found.rate_per_mille.abs_diff(target) <= 10, "target {target}‰: {found:?} at {factor}");
+            // The dense runtime fires the same spikes.
+            let twin = profile_network(&mut dense, &scaled, &flight, Feed::Estimator, 1.0, 300, &mut Counter(0));
             assert_eq!(twin.rate_per_mille, found.rate_per_mille);
         }
     }

@@ -204,11 +204,9 @@ fn fire<const EVENT: bool>(
     active: &mut [u16],
 ) -> usize {
     let mut count = 0;
-    let leaks = layer.current_leak.iter().zip(layer.voltage_leak);
-    let state = current.iter_mut().zip(voltage.iter_mut()).zip(spikes.iter_mut());
-    for (k, (((i, v), s), ((alpha, beta), theta))) in state.zip(leaks.zip(layer.threshold)).enumerate() {
+    let mut update = |k: usize, i: &mut f32, v: &mut f32, s: &mut f32, alpha: f32, beta: f32, theta: f32| {
         let potential = beta * *v + *i;
-        let spike = potential > *theta;
+        let spike = potential > theta;
         *v = if spike { 0.0 } else { potential };
         if !EVENT {
             *s = if spike { 1.0 } else { 0.0 };
@@ -220,6 +218,25 @@ fn fire<const EVENT: bool>(
             }
             count += 1;
         }
+    };
+    // Four neurons at a time: one pointer step per array for four updates.
+    let (i4, i_tail) = current.as_chunks_mut::<4>();
+    let (v4, v_tail) = voltage.as_chunks_mut::<4>();
+    let (s4, s_tail) = spikes.as_chunks_mut::<4>();
+    let (a4, a_tail) = layer.current_leak.as_chunks::<4>();
+    let (b4, b_tail) = layer.voltage_leak.as_chunks::<4>();
+    let (t4, t_tail) = layer.threshold.as_chunks::<4>();
+    let blocks = i4.iter_mut().zip(v4.iter_mut()).zip(s4.iter_mut()).zip(a4.iter().zip(b4).zip(t4));
+    for (block, (((i, v), s), ((a, b), t))) in blocks.enumerate() {
+        for j in 0..4 {
+            update(4 * block + j, &mut i[j], &mut v[j], &mut s[j], a[j], b[j], t[j]);
+        }
+    }
+    let first = 4 * i4.len();
+    let tail =
+        i_tail.iter_mut().zip(v_tail.iter_mut()).zip(s_tail.iter_mut()).zip(a_tail.iter().zip(b_tail).zip(t_tail));
+    for (k, (((i, v), s), ((a, b), t))) in tail.enumerate() {
+        update(first + k, i, v, s, *a, *b, *t);
     }
     count
 }

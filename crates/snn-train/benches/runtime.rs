@@ -1,7 +1,7 @@
 //! Host cost of the onboard runtimes: the exported cascades flown over their parity flights
 //! on this machine, ns per control step for each runtime, mean spike rate per layer, and
-//! the event-driven cost at spike rates of 0, 5, 10 and 20% (each network's recorded inputs
-//! scaled by the gain that brings it there). The same measurement as the Cortex-M7 firmware
+//! the event-driven cost at spike rates of 0, 5, 10 and 20% (no input, then each network's
+//! thresholds scaled — its weights divided — to bring it there). The same measurement as the Cortex-M7 firmware
 //! (`firmware/qemu-m7`), with the wall clock in place of SysTick.
 //!
 //! `cargo bench -p snn-train --bench runtime [SNN_ARTIFACT [ANN_ARTIFACT]]`; defaults
@@ -13,7 +13,10 @@ use std::time::Instant;
 
 use snn_infer::artifact::{Artifact, Network, NeuronKind};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
-use snn_infer::profile::{CascadeProfile, Clock, Feed, Flight, flight_rows, profile_at_rate, profile_cascade};
+use snn_infer::profile::{
+    CascadeProfile, Clock, Feed, Flight, NetworkProfile, flight_rows, profile_cascade, profile_network,
+    threshold_factor_for_rate,
+};
 use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifVecs, NetworkRuntime};
 use snn_infer::stack::StackConfig;
 
@@ -21,7 +24,6 @@ use snn_infer::stack::StackConfig;
 const STEPS: usize = 1000;
 /// Repetitions; the fastest is reported (the least disturbed by the rest of the machine).
 const REPETITIONS: usize = 20;
-const RATE_STEPS: usize = 300;
 
 struct Nanoseconds(Instant);
 
@@ -79,23 +81,43 @@ fn report(name: &str, p: &CascadeProfile) {
     );
 }
 
-fn rate_sweep(estimator: Network<'static>, controller: Network<'static>, flight: &Flight<'_>) {
+/// Parses a one-network artifact kept alive for the rest of the run.
+fn leaked_network(bytes: Vec<u8>) -> Result<Network<'static>, String> {
+    let words: &'static [u32] =
+        Box::leak(bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap_or([0; 4]))).collect());
+    let artifact = Artifact::parse(bytemuck::cast_slice(words)).map_err(|e| e.to_string())?;
+    artifact.estimator().ok_or_else(|| "rescaled artifact without a network".to_string())
+}
+
+/// The fastest of a few runs of `network` alone over its recorded inputs.
+fn fastest_network(network: Network<'static>, flight: &Flight<'_>, feed: Feed, input_gain: f32) -> NetworkProfile {
     let mut clock = Nanoseconds(Instant::now());
-    let mut est = EventSnn::new(estimator, LifVecs::new(estimator.hidden_neurons())).expect("estimator");
-    let mut ctrl = EventSnn::new(controller, LifVecs::new(controller.hidden_neurons())).expect("controller");
-    println!("event-driven SNN across spike rates (each network's recorded inputs scaled):");
+    let mut runtime = EventSnn::new(network, LifVecs::new(network.hidden_neurons())).expect("sizes from the artifact");
+    (0..REPETITIONS)
+        .map(|_| profile_network(&mut runtime, &network, flight, feed, input_gain, flight.steps(), &mut clock))
+        .min_by_key(|p| p.ticks_per_step)
+        .expect("at least one repetition")
+}
+
+fn rate_sweep(estimator: Network<'static>, controller: Network<'static>, flight: &Flight<'_>) -> Result<(), String> {
+    println!("event-driven SNN across spike rates (thresholds scaled, i.e. weights divided, to reach each rate):");
     for target in [0u32, 50, 100, 200] {
-        let (e, c) = (0..REPETITIONS / 4)
-            .map(|_| {
-                (
-                    profile_at_rate(&mut est, &estimator, flight, Feed::Estimator, target, RATE_STEPS, &mut clock),
-                    profile_at_rate(&mut ctrl, &controller, flight, Feed::Controller, target, RATE_STEPS, &mut clock),
-                )
-            })
-            .min_by_key(|(e, c)| e.ticks_per_step + c.ticks_per_step)
-            .expect("at least one repetition");
+        let mut parts = Vec::new();
+        for (network, feed) in [(estimator, Feed::Estimator), (controller, Feed::Controller)] {
+            let profile = if target == 0 {
+                (fastest_network(network, flight, feed, 0.0), 0.0)
+            } else {
+                let (factor, bytes) = threshold_factor_for_rate(&network, flight, feed, target, flight.steps())
+                    .map_err(|e| e.to_string())?;
+                (fastest_network(leaked_network(bytes)?, flight, feed, 1.0), factor)
+            };
+            parts.push(profile);
+        }
+        let ((e, e_factor), (c, c_factor)) = (parts[0], parts[1]);
+        let how =
+            if target == 0 { "no input".to_string() } else { format!("threshold x{e_factor:.2} / x{c_factor:.2}") };
         println!(
-            "  target {:>2}%: estimator {} + controller {} = {} ns/step (rates {:.1}% / {:.1}%)",
+            "  target {:>2}%: estimator {} + controller {} = {} ns/step (rates {:.1}% / {:.1}%, {how})",
             target / 10,
             e.ticks_per_step,
             c.ticks_per_step,
@@ -104,6 +126,7 @@ fn rate_sweep(estimator: Network<'static>, controller: Network<'static>, flight:
             c.rate_per_mille as f32 / 10.0
         );
     }
+    Ok(())
 }
 
 fn main() -> Result<(), String> {
@@ -154,7 +177,7 @@ fn main() -> Result<(), String> {
             NeuronKind::Spiking => {
                 report("event-driven SNN", &fastest(cascade!(EventSnn, LifVecs), &flight));
                 report("dense SNN", &fastest(cascade!(DenseSnn, LifVecs), &flight));
-                rate_sweep(estimator, controller, &flight);
+                rate_sweep(estimator, controller, &flight)?;
             }
             NeuronKind::Relu => report("dense ANN", &fastest(cascade!(DenseAnn, AnnVecs), &flight)),
         }
