@@ -12,6 +12,10 @@ use crate::flight::ImuSample;
 use crate::runtime::{MAX_IO, NetworkRuntime};
 use crate::stack::References;
 
+/// Largest difference from the trained model's outputs an exported network may show, in
+/// scaled units (the exporter's parity check and the firmware's on-target check).
+pub const PARITY_TOLERANCE: f32 = 1e-4;
+
 /// A monotonic tick counter (cycles, instructions or nanoseconds).
 pub trait Clock {
     fn now(&mut self) -> u64;

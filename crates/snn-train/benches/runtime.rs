@@ -68,13 +68,14 @@ fn fastest<E: NetworkRuntime, C: NetworkRuntime>(
         .expect("at least one repetition")
 }
 
-fn report(name: &str, p: &CascadeProfile) {
+/// `activity`: what a layer's activity counts ("spike rates", or "active units" for ReLU).
+fn report(name: &str, activity: &str, p: &CascadeProfile) {
     let rates: Vec<String> = [&p.estimator, &p.controller]
         .iter()
         .flat_map(|r| r.per_mille[..r.layers].iter().map(|&m| format!("{:.1}%", m as f32 / 10.0)))
         .collect();
     println!(
-        "{name:<18} {:>7} ns/step  spike rates {}  max |error| {:.1e} (scaled)",
+        "{name:<18} {:>7} ns/step  {activity} {}  max |error| {:.1e} (scaled)",
         p.ticks_per_step,
         rates.join(" "),
         p.max_error_scaled
@@ -175,11 +176,11 @@ fn main() -> Result<(), String> {
         }
         match kind {
             NeuronKind::Spiking => {
-                report("event-driven SNN", &fastest(cascade!(EventSnn, LifVecs), &flight));
-                report("dense SNN", &fastest(cascade!(DenseSnn, LifVecs), &flight));
+                report("event-driven SNN", "spike rates", &fastest(cascade!(EventSnn, LifVecs), &flight));
+                report("dense SNN", "spike rates", &fastest(cascade!(DenseSnn, LifVecs), &flight));
                 rate_sweep(estimator, controller, &flight)?;
             }
-            NeuronKind::Relu => report("dense ANN", &fastest(cascade!(DenseAnn, AnnVecs), &flight)),
+            NeuronKind::Relu => report("dense ANN", "active units", &fastest(cascade!(DenseAnn, AnnVecs), &flight)),
         }
     }
     Ok(())

@@ -29,8 +29,7 @@ use crate::model::{HiddenLayer, Network, NeuronKind};
 
 /// Minimum length of the parity flight.
 pub const PARITY_STEPS: usize = 2500;
-/// Largest output difference allowed, in scaled units.
-pub const PARITY_TOLERANCE: f32 = 1e-4;
+pub use snn_infer::profile::PARITY_TOLERANCE;
 
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().expect("f32 tensors")

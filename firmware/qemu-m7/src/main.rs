@@ -22,7 +22,9 @@ use cortex_m_semihosting::{debug, hprintln};
 use snn_infer::artifact::{Aligned, Artifact};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
 use snn_infer::cpg::CpgConfig;
-use snn_infer::profile::{CascadeProfile, Clock, Feed, Flight, NetworkProfile, profile_cascade, profile_network};
+use snn_infer::profile::{
+    CascadeProfile, Clock, Feed, Flight, NetworkProfile, PARITY_TOLERANCE, profile_cascade, profile_network,
+};
 use snn_infer::pwm::{ServoConfig, ServoPair};
 use snn_infer::runtime::{AnnArrays, DenseAnn, DenseSnn, EventSnn, LifArrays};
 
@@ -88,7 +90,8 @@ fn percent(per_mille: u32) -> (u32, u32) {
     (per_mille / 10, per_mille % 10)
 }
 
-fn report(name: &str, profile: &CascadeProfile, ram_bytes: usize) {
+/// `activity`: what a layer's activity counts ("spike rate", or "active units" for ReLU).
+fn report(name: &str, activity: &str, profile: &CascadeProfile, ram_bytes: usize) {
     hprintln!(
         "{:<18} {:>8} instructions/step  RAM {} B  max |error| {:e} (scaled)",
         name,
@@ -99,8 +102,13 @@ fn report(name: &str, profile: &CascadeProfile, ram_bytes: usize) {
     for (network, rates) in [("estimator", &profile.estimator), ("controller", &profile.controller)] {
         for (layer, rate) in rates.per_mille[..rates.layers].iter().enumerate() {
             let (whole, tenth) = percent(*rate);
-            hprintln!("{:<18}   {} layer {} spike rate {}.{}%", "", network, layer, whole, tenth);
+            hprintln!("{:<18}   {} layer {} {} {}.{}%", "", network, layer, activity, whole, tenth);
         }
+    }
+    // On the target too, the cascade must compute what the trained one computed.
+    if profile.max_error_scaled.is_nan() || profile.max_error_scaled > PARITY_TOLERANCE {
+        hprintln!("{}: parity FAILED (tolerance {:e})", name, PARITY_TOLERANCE);
+        debug::exit(debug::EXIT_FAILURE);
     }
 }
 
@@ -178,8 +186,8 @@ fn main() -> ! {
     let ram = size_of::<
         Cascade<NetworkEstimator<'_, Event<'_, SNN_EST_NEURONS>>, NetworkController<'_, Event<'_, SNN_CTRL_NEURONS>>>,
     >();
-    report("event-driven SNN", &profile_cascade(&mut cascade!(Event), &flight, &mut clock), ram);
-    report("dense SNN", &profile_cascade(&mut cascade!(Dense), &flight, &mut clock), ram);
+    report("event-driven SNN", "spike rate", &profile_cascade(&mut cascade!(Event), &flight, &mut clock), ram);
+    report("dense SNN", "spike rate", &profile_cascade(&mut cascade!(Dense), &flight, &mut clock), ram);
     hprintln!("event-driven SNN across spike rates (thresholds scaled, i.e. weights divided, to reach each rate):");
     let mut est = Event::<SNN_EST_NEURONS>::new(estimator, LifArrays::new()).unwrap();
     let mut ctrl = Event::<SNN_CTRL_NEURONS>::new(controller, LifArrays::new()).unwrap();
@@ -229,7 +237,7 @@ fn main() -> ! {
             >,
         >();
         let flight = Flight::new(f32s(ANN_FLIGHT), ANN_CTRL_INPUTS, ANN_CTRL_OUTPUTS).unwrap();
-        report("dense ANN", &profile_cascade(&mut ann, &flight, &mut clock), ram);
+        report("dense ANN", "active units", &profile_cascade(&mut ann, &flight, &mut clock), ram);
     }
     debug::exit(debug::EXIT_SUCCESS);
     halt()
