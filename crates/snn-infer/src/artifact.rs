@@ -55,6 +55,10 @@ pub enum Channel {
 }
 
 impl Channel {
+    /// The six IMU channels, gyro then accelerometer, x y z.
+    pub const IMU: [Channel; 6] =
+        [Channel::GyroX, Channel::GyroY, Channel::GyroZ, Channel::AccX, Channel::AccY, Channel::AccZ];
+
     /// Every channel, in code order.
     pub const ALL: [Channel; 17] = [
         Channel::GyroX,

@@ -292,14 +292,7 @@ mod tests {
     fn artifact_words() -> alloc::vec::Vec<u32> {
         let estimator = NetworkSpec {
             kind: NeuronKind::Spiking,
-            input_channels: vec![
-                Channel::GyroX,
-                Channel::GyroY,
-                Channel::GyroZ,
-                Channel::AccX,
-                Channel::AccY,
-                Channel::AccZ,
-            ],
+            input_channels: Channel::IMU.to_vec(),
             output_channels: vec![Channel::Roll, Channel::Pitch, Channel::YawRate],
             input_scale: vec![0.01, 0.01, 0.01, 1.0, 1.0, 1.0],
             output_scale: vec![0.1, 0.1, 0.1],

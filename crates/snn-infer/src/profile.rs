@@ -367,14 +367,7 @@ mod tests {
         let input_by_source = (0..6 * neurons).map(|i| 0.02 + 0.01 * (i % neurons) as f32).collect();
         let spec = NetworkSpec {
             kind: NeuronKind::Spiking,
-            input_channels: vec![
-                Channel::GyroX,
-                Channel::GyroY,
-                Channel::GyroZ,
-                Channel::AccX,
-                Channel::AccY,
-                Channel::AccZ,
-            ],
+            input_channels: Channel::IMU.to_vec(),
             output_channels: vec![Channel::Roll, Channel::Pitch, Channel::YawRate],
             input_scale: vec![1.0; 6],
             output_scale: vec![1.0; 3],

@@ -1,6 +1,7 @@
 //! Training-step cost: forward + backward + gradient clipping + Adam, on simulated flight
 //! windows (configs/datagen.toml), for the paper's networks and a few variations.
-//! `cargo bench -p snn-train --bench step` prints one line per configuration.
+//! `cargo bench -p snn-train --bench step` prints one line per configuration
+//! (`-- FILTER`: only those whose "name T=steps" contains FILTER).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
@@ -138,7 +139,10 @@ fn main() {
         "{:<34} {:>5} {:>5} {:>10} {:>10} {:>12} {:>14}",
         "network", "B", "T", "step s", "min s", "peak heap MiB", "spike rates"
     );
-    for case in cases {
+    // `cargo bench -p snn-train --bench step -- FILTER` runs the cases whose "name T=steps"
+    // contains FILTER (for profiling one case).
+    let filter = std::env::args().skip(1).find(|a| !a.starts_with("--")).unwrap_or_default();
+    for case in cases.into_iter().filter(|c| format!("{} T={}", c.name, c.steps).contains(&filter)) {
         let inputs: Vec<Channel> = case.data.inputs.iter().map(|n| Channel::from_name(n).unwrap()).collect();
         let targets: Vec<Channel> = case.data.targets.iter().map(|n| Channel::from_name(n).unwrap()).collect();
         let (mut x, mut y) = (Vec::new(), Vec::new());
