@@ -28,6 +28,18 @@ pub fn parse<T: DeserializeOwned>(path: &Path, text: &str, overrides: &[String])
     })
 }
 
+/// The config at `path` as the program sees it — `extends` chain merged, `overrides`
+/// applied — written back as TOML: equal texts mean equal configs, whatever files they
+/// were spread over (the pipeline hashes it to tell whether a stage's inputs changed).
+pub fn canonical(path: &Path, overrides: &[String]) -> Result<String> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut table = parse_table(path, &text, 0)?;
+    for assignment in overrides {
+        apply_override(path, &mut table, assignment)?;
+    }
+    toml::to_string(&table).map_err(|e| Error::file(path, format!("cannot write the merged config back: {e}")))
+}
+
 /// The table of `text` with its `extends` chain merged in.
 fn parse_table(path: &Path, text: &str, depth: usize) -> Result<toml::Table> {
     let mut table: toml::Table = toml::from_str(text).map_err(|e| toml_error(path, text, &e))?;
@@ -72,8 +84,23 @@ fn anchor(table: &mut toml::Table, key: &str, folder: &Path) {
     }
 }
 
-/// Keys (dotted) that hold file paths, in the configs of datagen and snn-train.
-const PATH_KEYS: &[&str] = &["stack", "out", "data.dataset"];
+/// Keys (dotted) that hold file paths, in the configs of datagen and snn-train (training
+/// and pipeline configs).
+const PATH_KEYS: &[&str] = &[
+    "stack",
+    "out",
+    "data.dataset",
+    "datagen",
+    "mapping",
+    "real_logs",
+    "networks.estimator",
+    "networks.pitch_controller",
+    "networks.yaw_controller",
+    "networks.pwm_controller",
+    "networks.ann_estimator",
+    "networks.ann_pitch_controller",
+    "networks.ann_yaw_controller",
+];
 
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {

@@ -21,6 +21,7 @@ use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use snn_infer::flight::{Controller, Estimator};
 use snn_infer::gyro_bias::GyroBiasConfig;
 use snn_infer::stack::StackConfig;
 
@@ -107,7 +108,12 @@ fn invalid(path: &Path, e: InvalidValue) -> Error {
 impl DatasetConfig {
     /// Reads and checks a dataset config and the stack config it names.
     pub fn load(path: &Path) -> Result<ResolvedConfig> {
-        let dataset: DatasetConfig = crate::config::load(path, &[])?;
+        Self::load_with(path, &[])
+    }
+
+    /// [`DatasetConfig::load`] after `overrides` (`dotted.key=toml-value`).
+    pub fn load_with(path: &Path, overrides: &[String]) -> Result<ResolvedConfig> {
+        let dataset: DatasetConfig = crate::config::load(path, overrides)?;
         dataset.validate(path)?;
         let stack_path = path.parent().unwrap_or(Path::new(".")).join(&dataset.stack);
         let stack: StackConfig = crate::config::load(&stack_path, &[])?;
@@ -333,8 +339,33 @@ pub fn demonstration_flights(config: &ResolvedConfig, per_scenario: usize) -> Ve
     flights
 }
 
-/// Flies and labels one planned flight.
+/// The stack a planned flight flies: the robot's RLS clock and CPG run at the flight's
+/// (starting) frequency.
+pub fn flight_stack(config: &ResolvedConfig, entry: &FlightEntry) -> StackConfig {
+    let mut stack = config.stack;
+    stack.cpg.frequency_hz = entry.frequency_hz[0];
+    stack
+}
+
+/// Flies and labels one planned flight with the baseline stack.
 pub fn generate_flight(config: &ResolvedConfig, entry: &FlightEntry) -> FlightLog {
+    let stack = flight_stack(config, entry);
+    let mut estimator = stack.attitude_estimator([0.0; 3]);
+    let mut controller = stack.baseline_controller([0.0; 3]);
+    let flown = fly_entry(config, entry, &mut estimator, &mut controller);
+    replay_stack(&flown, &stack, Start::Level).expect("the stack config was validated")
+}
+
+/// Flies one planned flight with any onboard estimator and controller (the baseline's, or
+/// a network cascade's) and returns the unlabelled log. The flight's random stream — robot
+/// variation, references, noise — does not depend on who flies it, so the same entry flown
+/// by two controllers meets the same pilot and the same disturbances.
+pub fn fly_entry(
+    config: &ResolvedConfig,
+    entry: &FlightEntry,
+    estimator: &mut dyn Estimator,
+    controller: &mut dyn Controller,
+) -> FlightLog {
     let d = &config.dataset;
     let scenario = [&d.demonstrations, &d.scenarios]
         .into_iter()
@@ -349,9 +380,7 @@ pub fn generate_flight(config: &ResolvedConfig, entry: &FlightEntry) -> FlightLo
         yaw_drift_dps: normal(d.variation.yaw_drift_dps),
     };
     let resting_pitch = rng.random_range(d.variation.resting_pitch_deg[0]..=d.variation.resting_pitch_deg[1]);
-    // The robot's RLS clock and CPG run at this flight's (starting) frequency.
-    let mut stack = config.stack;
-    stack.cpg.frequency_hz = entry.frequency_hz[0];
+    let stack = flight_stack(config, entry);
     let setup = FlightSetup {
         stack: &stack,
         simulator: &d.simulator,
@@ -364,10 +393,7 @@ pub fn generate_flight(config: &ResolvedConfig, entry: &FlightEntry) -> FlightLo
         resting_attitude_deg: [0.0, resting_pitch, rng.random_range(-180.0..180.0)],
     };
     let mut pilot = ScenarioPilot::new(scenario, stack.sample_period_s(), &mut rng);
-    let mut estimator = stack.attitude_estimator([0.0; 3]);
-    let mut controller = stack.baseline_controller([0.0; 3]);
-    let flown = fly(&setup, &mut estimator, &mut controller, &mut pilot, &mut rng);
-    replay_stack(&flown, &stack, Start::Level).expect("the stack config was validated")
+    fly(&setup, estimator, controller, &mut pilot, &mut rng)
 }
 
 /// What a generation run did.

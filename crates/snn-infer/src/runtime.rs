@@ -125,6 +125,14 @@ pub trait LifStorage {
     fn neurons(&self) -> usize;
     /// `(current, voltage, spikes as 0.0/1.0, active indices)`, each `neurons()` long.
     fn parts(&mut self) -> (&mut [f32], &mut [f32], &mut [f32], &mut [u16]);
+    /// Bytes of neuron state it holds (the RAM a layer's neurons take onboard).
+    fn state_bytes(&mut self) -> usize {
+        let (current, voltage, spikes, active) = self.parts();
+        core::mem::size_of_val(current)
+            + core::mem::size_of_val(voltage)
+            + core::mem::size_of_val(spikes)
+            + core::mem::size_of_val(active)
+    }
 }
 
 /// Fixed-size LIF state for `N` hidden neurons (no allocation).
@@ -362,6 +370,11 @@ pub trait AnnStorage {
     fn units(&self) -> usize;
     fn parts(&mut self) -> (&mut [f32], &mut [f32]);
     fn hidden(&self) -> &[f32];
+    /// Bytes of unit state it holds.
+    fn state_bytes(&mut self) -> usize {
+        let (hidden, pre) = self.parts();
+        core::mem::size_of_val(hidden) + core::mem::size_of_val(pre)
+    }
 }
 
 /// Fixed-size ANN state for `N` hidden units.
@@ -661,5 +674,13 @@ mod tests {
             }
             assert!(spikes > 100, "seed {seed}: the test network must spike ({spikes})");
         }
+    }
+
+    #[test]
+    fn state_bytes_are_the_fixed_size_storage() {
+        assert_eq!(LifArrays::<150>::new().state_bytes(), core::mem::size_of::<LifArrays<150>>());
+        assert_eq!(LifVecs::new(150).state_bytes(), core::mem::size_of::<LifArrays<150>>());
+        assert_eq!(AnnArrays::<130>::new().state_bytes(), core::mem::size_of::<AnnArrays<130>>());
+        assert_eq!(AnnVecs::new(130).state_bytes(), core::mem::size_of::<AnnArrays<130>>());
     }
 }

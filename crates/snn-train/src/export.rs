@@ -18,13 +18,14 @@ use datagen::atomic::write_atomically;
 use datagen::log::{Column, FlightLog};
 use snn_infer::artifact::{self, Artifact, Channel, LayerSpec, NetworkSpec};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator, controller_input};
-use snn_infer::flight::{Estimate, ImuSample};
+use snn_infer::flight::Estimate;
 use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifVecs, NetworkRuntime};
 use snn_infer::stack::{References, StackConfig};
 use snn_infer::yaw::YawIntegrator;
 
 use crate::config::Resolved;
 use crate::error::{Error, Result};
+use crate::evaluation::{aligned_words, imu, references};
 use crate::model::{HiddenLayer, Network, NeuronKind};
 
 /// Minimum length of the parity flight.
@@ -140,15 +141,6 @@ fn burn_trace(resolved: &Resolved, model: &Network, inputs: Vec<f32>, steps: usi
         }
     }
     Trace { inputs, outputs, activity, input_count: ni, output_count: no, layers }
-}
-
-fn imu(log: &FlightLog, k: usize) -> ImuSample {
-    let column = |c: Column| log.get(c).map_or(0.0, |v| v[k]);
-    ImuSample { gyro_dps: Column::GYRO.map(column), acc_g: Column::ACC.map(column) }
-}
-
-fn references(log: &FlightLog, k: usize) -> References {
-    References { pitch_deg: log.get(Column::RefPitch).map(|r| r[k]), yaw_deg: log.get(Column::RefYaw).map(|r| r[k]) }
 }
 
 /// The parity vector: the estimator and (optionally) the controller over one flight.
@@ -283,8 +275,7 @@ pub fn check_parity(
     stack: &StackConfig,
 ) -> Result<Vec<RuntimeParity>> {
     // Parse from a 4-byte aligned copy, as firmware reads an aligned `include_bytes!`.
-    let words: Vec<u32> =
-        artifact_bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap_or([0; 4]))).collect();
+    let words = aligned_words(artifact_bytes);
     let bad = |e: artifact::ArtifactError| Error::file(Path::new("artifact"), e.to_string());
     let artifact = Artifact::parse(bytemuck::cast_slice(&words)).map_err(bad)?;
     let mut report = Vec::new();

@@ -16,10 +16,15 @@ pub fn keep_large_allocations() {
 pub mod config;
 pub mod dataset;
 pub mod error;
+pub mod evaluation;
 pub mod export;
 pub mod fused;
 pub mod kernel;
 pub mod loss;
 pub mod model;
 pub mod neuron;
+pub mod onboard;
+pub mod pipeline;
+pub mod plot;
+pub mod report;
 pub mod train;

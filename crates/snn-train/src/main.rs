@@ -61,6 +61,19 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// The whole job in one command: generate data → import real logs → train → export with
+    /// parity checks → evaluate the exported cascades → report. Unchanged stages are skipped.
+    Pipeline {
+        /// Pipeline config.
+        #[arg(long, default_value = "configs/pipeline-quick.toml")]
+        config: PathBuf,
+        /// Folder of recorded logs to import and evaluate on (e.g. ../shared/data/airpulse).
+        #[arg(long)]
+        real_logs: Option<PathBuf>,
+        /// Override a config value, e.g. `--set evaluation.flights=4`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
     /// RMSE of a trained network on a split of its dataset and on flight logs.
     Evaluate {
         #[arg(long)]
@@ -74,6 +87,15 @@ enum Command {
         /// Canonical flight logs to score as well (e.g. imported real logs).
         logs: Vec<PathBuf>,
     },
+}
+
+/// A line above the bar, or on stderr when the bar is hidden (output not a terminal).
+fn say(bar: &ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
+    }
 }
 
 struct Bar {
@@ -94,17 +116,28 @@ impl Progress for Bar {
     }
 
     fn epoch_done(&self, m: &EpochMetrics, best: bool) {
-        let rmse: Vec<String> =
-            self.targets.iter().zip(&m.validation_rmse).map(|(t, r)| format!("{t} {r:.3}")).collect();
-        self.bar.println(format!(
-            "epoch {:>3}: train loss {:.5}, validation loss {:.5}, RMSE {} ({:.1} s){}",
-            m.epoch,
-            m.train_loss,
-            m.validation_loss,
-            rmse.join(", "),
-            m.wall_s,
-            if best { " — best" } else { "" }
-        ));
+        // The pipeline's bar serves several networks and does not know their targets.
+        let rmse: Vec<String> = m
+            .validation_rmse
+            .iter()
+            .enumerate()
+            .map(|(i, r)| match self.targets.get(i) {
+                Some(t) => format!("{t} {r:.3}"),
+                None => format!("{r:.3}"),
+            })
+            .collect();
+        say(
+            &self.bar,
+            format!(
+                "epoch {:>3}: train loss {:.5}, validation loss {:.5}, RMSE {} ({:.1} s){}",
+                m.epoch,
+                m.train_loss,
+                m.validation_loss,
+                rmse.join(", "),
+                m.wall_s,
+                if best { " — best" } else { "" }
+            ),
+        );
     }
 }
 
@@ -112,6 +145,7 @@ fn main() -> ExitCode {
     snn_train::keep_large_allocations();
     let cli = Cli::parse();
     let outcome = match cli.command {
+        Some(Command::Pipeline { config, real_logs, overrides }) => pipeline(&config, real_logs, overrides),
         Some(Command::Evaluate { config, checkpoint, split, logs }) => evaluate(&config, &checkpoint, &split, &logs),
         Some(Command::Export { estimator, controller, checkpoint, flight, stack, out }) => {
             export(&estimator, controller.as_deref(), &checkpoint, flight.as_deref(), &stack, &out)
@@ -220,14 +254,67 @@ fn evaluate(config: &std::path::Path, checkpoint: &str, split: &str, logs: &[Pat
     Ok(())
 }
 
-fn run_training(config: &std::path::Path, resume: bool, overrides: &[String]) -> snn_train::error::Result<()> {
-    TrainConfig::load(config, overrides).and_then(|resolved| {
-        let bar = ProgressBar::new(0).with_style(
-            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches {msg} ({eta} left)")
+/// Progress of a pipeline run: a line per stage, a bar for flights and training.
+struct PipelineBar {
+    flights: ProgressBar,
+    training: Bar,
+}
+
+impl snn_train::pipeline::PipelineProgress for PipelineBar {
+    fn stage(&self, name: &str, outcome: snn_train::pipeline::Outcome) {
+        say(&self.training.bar, format!("[{name}] {}", outcome.describe()));
+    }
+
+    fn flights(&self, done: usize, total: usize) {
+        self.flights.set_length(total as u64);
+        self.flights.set_position(done as u64);
+        if done == total {
+            self.flights.finish_and_clear();
+        }
+    }
+
+    fn training(&self) -> &dyn Progress {
+        &self.training
+    }
+}
+
+fn pipeline(
+    config: &std::path::Path,
+    real_logs: Option<PathBuf>,
+    mut overrides: Vec<String>,
+) -> snn_train::error::Result<()> {
+    if let Some(folder) = real_logs {
+        // Relative to where the command runs, not to the config.
+        let folder = std::path::absolute(&folder).map_err(|e| snn_train::error::Error::io(&folder, e))?;
+        overrides.push(format!("real_logs={}", toml::Value::String(folder.to_string_lossy().into_owned())));
+    }
+    let loaded = snn_train::pipeline::LoadedPipeline::load(config, &overrides)?;
+    let progress = PipelineBar {
+        flights: ProgressBar::new(0).with_style(
+            ProgressStyle::with_template("dataset [{bar:40}] {pos}/{len} flights ({eta} left)")
                 .expect("valid template")
                 .progress_chars("=> "),
-        );
-        let progress = Bar { bar, targets: resolved.config.data.targets.clone() };
+        ),
+        training: Bar { bar: training_bar(), targets: Vec::new() },
+    };
+    let summary = snn_train::pipeline::run(&loaded, &progress)?;
+    progress.training.bar.finish_and_clear();
+    println!("{}", summary.tables);
+    println!("report: {}", summary.report.display());
+    Ok(())
+}
+
+fn training_bar() -> ProgressBar {
+    ProgressBar::new(0).with_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} batches {msg} ({eta} left)")
+            .expect("valid template")
+            .progress_chars("=> "),
+    )
+}
+
+fn run_training(config: &std::path::Path, resume: bool, overrides: &[String]) -> snn_train::error::Result<()> {
+    TrainConfig::load(config, overrides).and_then(|resolved| {
+        let progress = Bar { bar: training_bar(), targets: resolved.config.data.targets.clone() };
         let summary = train(&resolved, resume, &progress)?;
         progress.bar.finish_and_clear();
         println!("{}: best epoch {} → {}", resolved.config.name, summary.best_epoch, summary.run_dir.display());

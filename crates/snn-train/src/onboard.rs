@@ -1,0 +1,150 @@
+//! Host cost of the onboard runtimes: an exported cascade flown over its parity flight on
+//! this machine, nanoseconds per control step for each runtime, mean activity per layer,
+//! flash (artifact) and neuron-state bytes. The same measurement as the Cortex-M7 firmware
+//! (`firmware/qemu-m7`), with the wall clock in place of SysTick; the runtime benchmark and
+//! the pipeline's report both use it.
+
+use std::time::Instant;
+
+use snn_infer::artifact::{Network, NeuronKind};
+use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
+use snn_infer::profile::{CascadeProfile, Clock, Flight, flight_rows, profile_cascade};
+use snn_infer::runtime::{AnnStorage, AnnVecs, DenseAnn, DenseSnn, EventSnn, LifStorage, LifVecs, NetworkRuntime};
+use snn_infer::stack::StackConfig;
+
+use crate::error::{Error, Result};
+use crate::evaluation::Deployed;
+
+/// Parity steps flown per repetition, as in the firmware.
+pub const STEPS: usize = 1000;
+
+/// Wall-clock nanoseconds since a start.
+pub struct Nanoseconds(pub Instant);
+
+impl Clock for Nanoseconds {
+    fn now(&mut self) -> u64 {
+        self.0.elapsed().as_nanos() as u64
+    }
+}
+
+/// One runtime over the flight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RuntimeCost {
+    pub runtime: &'static str,
+    /// Fastest repetition (the least disturbed by the rest of the machine).
+    pub ns_per_step: u64,
+    /// Mean activity per layer (spike rate, or share of active ReLU units), estimator's
+    /// layers then the controller's, percent.
+    pub activity_percent: Vec<f32>,
+    pub max_error_scaled: f32,
+}
+
+/// An exported cascade's onboard footprint and per-step cost.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CascadeCost {
+    pub name: String,
+    pub spiking: bool,
+    pub artifact_bytes: usize,
+    pub hidden_neurons: [usize; 2],
+    /// Neuron state of both networks, bytes (the RAM that grows with the network).
+    pub state_bytes: usize,
+    pub runtimes: Vec<RuntimeCost>,
+}
+
+/// The parity flight of an exported cascade, flattened for [`Flight`].
+pub fn parity_rows(deployed: &Deployed, steps: usize) -> Result<Vec<f32>> {
+    let artifact = deployed.artifact()?;
+    let controller = artifact.controller().ok_or_else(|| Error::file(&deployed.path, "no controller"))?;
+    let parity = crate::export::parity_path(&deployed.path);
+    let text = std::fs::read_to_string(&parity).map_err(|e| Error::io(&parity, e))?;
+    flight_rows(&text, controller.inputs(), controller.outputs(), steps)
+        .map_err(|e| Error::file(&parity, e.to_string()))
+}
+
+fn fastest<'a, E: NetworkRuntime, C: NetworkRuntime>(
+    mut fresh: impl FnMut() -> Cascade<NetworkEstimator<'a, E>, NetworkController<'a, C>>,
+    flight: &Flight<'_>,
+    repetitions: usize,
+) -> CascadeProfile {
+    let mut clock = Nanoseconds(Instant::now());
+    (0..repetitions.max(1))
+        .map(|_| profile_cascade(&mut fresh(), flight, &mut clock))
+        .min_by_key(|p| p.ticks_per_step)
+        .expect("at least one repetition")
+}
+
+fn runtime_cost(runtime: &'static str, p: &CascadeProfile) -> RuntimeCost {
+    RuntimeCost {
+        runtime,
+        ns_per_step: p.ticks_per_step,
+        activity_percent: [&p.estimator, &p.controller]
+            .iter()
+            .flat_map(|r| r.per_mille[..r.layers].iter().map(|&m| m as f32 / 10.0))
+            .collect(),
+        max_error_scaled: p.max_error_scaled,
+    }
+}
+
+/// Flies the cascade over its parity flight with each runtime of its kind (event-driven
+/// and dense SNN, or dense ANN), `repetitions` times each.
+pub fn cascade_cost(deployed: &Deployed, stack: &StackConfig, repetitions: usize) -> Result<CascadeCost> {
+    let rows = parity_rows(deployed, STEPS)?;
+    let artifact = deployed.artifact()?;
+    let (Some(estimator), Some(controller)) = (artifact.estimator(), artifact.controller()) else {
+        return Err(Error::file(&deployed.path, "a cascade needs an estimator and a controller"));
+    };
+    let flight = Flight::new(&rows, controller.inputs(), controller.outputs())
+        .ok_or_else(|| Error::file(&deployed.path, "parity rows of the wrong width"))?;
+    let dt = stack.sample_period_s();
+    let (ne, nc) = (estimator.hidden_neurons(), controller.hidden_neurons());
+    macro_rules! cascade {
+        ($runtime:ident, $storage:ident) => {
+            || {
+                let e = NetworkEstimator::new(estimator, $runtime::new(estimator, $storage::new(ne)).unwrap(), dt);
+                let c = NetworkController::new(controller, $runtime::new(controller, $storage::new(nc)).unwrap());
+                Cascade::new(e.unwrap(), c.unwrap(), stack.cpg(), stack.servos)
+            }
+        };
+    }
+    // Construction was checked when the artifact was exported and loaded; check it once
+    // more here with errors, so that the closures above cannot fail.
+    check(estimator, controller).map_err(|e| Error::file(&deployed.path, e))?;
+    let spiking = estimator.kind == NeuronKind::Spiking;
+    let (runtimes, state_bytes) = if spiking {
+        (
+            vec![
+                runtime_cost("event-driven SNN", &fastest(cascade!(EventSnn, LifVecs), &flight, repetitions)),
+                runtime_cost("dense SNN", &fastest(cascade!(DenseSnn, LifVecs), &flight, repetitions)),
+            ],
+            LifVecs::new(ne).state_bytes() + LifVecs::new(nc).state_bytes(),
+        )
+    } else {
+        (
+            vec![runtime_cost("dense ANN", &fastest(cascade!(DenseAnn, AnnVecs), &flight, repetitions))],
+            AnnVecs::new(ne).state_bytes() + AnnVecs::new(nc).state_bytes(),
+        )
+    };
+    Ok(CascadeCost {
+        name: deployed.name.clone(),
+        spiking,
+        artifact_bytes: deployed.bytes,
+        hidden_neurons: [ne, nc],
+        state_bytes,
+        runtimes,
+    })
+}
+
+fn check(estimator: Network<'_>, controller: Network<'_>) -> core::result::Result<(), String> {
+    for network in [estimator, controller] {
+        let n = network.hidden_neurons();
+        let result = match network.kind {
+            NeuronKind::Spiking => EventSnn::new(network, LifVecs::new(n)).map(drop),
+            NeuronKind::Relu => DenseAnn::new(network, AnnVecs::new(n)).map(drop),
+        };
+        result.map_err(|e| e.to_string())?;
+    }
+    if estimator.kind != controller.kind {
+        return Err("the cascade mixes a spiking and an ANN network".into());
+    }
+    Ok(())
+}

@@ -1,0 +1,331 @@
+//! The pipeline's report: `report.md` (Markdown tables, printed on stdout too) and its PNG
+//! plots, in the run's `report/` folder.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use datagen::atomic::write_atomically;
+use datagen::log::{Column, FlightLog};
+use snn_infer::angle::wrap_deg;
+
+use crate::error::{Error, Result};
+use crate::evaluation::{ClosedLoop, ClosedLoopRun, Stat, Table, rls_pitch};
+use crate::export::ExportReport;
+use crate::pipeline::{Report, StageRecord};
+use crate::plot::{self, BarPanel, Panel, Series};
+
+/// The parity table of one export.
+pub fn parity_markdown(report: &ExportReport) -> String {
+    let mut text = format!(
+        "{} bytes; parity vector of {} steps of {}\n\n| Runtime | Network | Max abs error (scaled) | Steps with spike-count mismatches |\n|---|---|---:|---:|\n",
+        report.artifact_bytes,
+        report.results.first().map_or(0, |r| r.steps),
+        report.flight
+    );
+    for r in &report.results {
+        let _ = writeln!(
+            text,
+            "| {} | {} | {:.2e} | {} |",
+            r.runtime, r.network, r.max_error_scaled, r.spike_mismatch_steps
+        );
+    }
+    text
+}
+
+/// The epoch of a run with the lowest validation loss.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BestEpoch {
+    pub epoch: usize,
+    /// `(target, RMSE)` in physical units.
+    pub validation_rmse: Vec<(String, f64)>,
+}
+
+/// The best epoch of a run's `metrics.csv`.
+pub fn best_epoch(metrics: &Path) -> Result<BestEpoch> {
+    let text = std::fs::read_to_string(metrics).map_err(|e| Error::io(metrics, e))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name);
+    let (Some(epoch_column), Some(loss_column)) = (column("epoch"), column("val_loss")) else {
+        return Err(Error::file(metrics, "expected the columns epoch and val_loss"));
+    };
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for (i, line) in lines.enumerate() {
+        let values: Vec<f64> = line
+            .split(',')
+            .map(|v| v.parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| Error::line(metrics, i as u64 + 2, None, "expected numbers"))?;
+        if values.len() != header.len() {
+            return Err(Error::line(metrics, i as u64 + 2, None, format!("expected {} values", header.len())));
+        }
+        if best.as_ref().is_none_or(|(loss, _)| values[loss_column] < *loss) {
+            best = Some((values[loss_column], values));
+        }
+    }
+    let (_, values) = best.ok_or_else(|| Error::file(metrics, "no epochs recorded"))?;
+    let validation_rmse = header
+        .iter()
+        .zip(&values)
+        .filter_map(|(h, v)| h.strip_prefix("val_rmse_").map(|name| (name.to_owned(), *v)))
+        .collect();
+    Ok(BestEpoch { epoch: values[epoch_column] as usize, validation_rmse })
+}
+
+fn cell(stat: Option<Stat>) -> String {
+    stat.map_or("—".to_owned(), |s| format!("{:.2} ± {:.2}", s.mean, s.std))
+}
+
+/// A Table-1 style table.
+pub fn table_markdown(table: &Table) -> String {
+    let mut text = format!("### {}\n\n{}\n\n| Instance | Task | Signal |", table.title, table.note);
+    for column in &table.columns {
+        let _ = write!(text, " {column} RMSE (°) |");
+    }
+    text.push_str("\n|---|---|---|");
+    text.push_str(&"---:|".repeat(table.columns.len()));
+    text.push('\n');
+    for row in &table.rows {
+        let _ = write!(text, "| {} | {} | {} |", row.group, row.task, row.signal);
+        for c in &row.cells {
+            let _ = write!(text, " {} |", cell(*c));
+        }
+        text.push('\n');
+    }
+    text
+}
+
+fn saturation(r: &ClosedLoop) -> String {
+    let share = 100.0 * r.saturated_steps as f64 / r.flying_steps.max(1) as f64;
+    format!("{} ({share:.1}%)", r.saturated_steps)
+}
+
+fn tracking_markdown(title: &str, run: &ClosedLoopRun) -> String {
+    let mut text =
+        format!("#### {title}\n\n| Flyer | Tracking RMSE (°) | Steps with a servo at its limit |\n|---|---:|---:|\n");
+    for r in &run.results {
+        let _ = writeln!(text, "| {} | {} | {} |", r.flyer, cell(r.tracking), saturation(r));
+    }
+    text
+}
+
+/// The whole report as Markdown.
+pub fn markdown(report: &Report, stages: &[StageRecord]) -> String {
+    let mut text = String::from("# Pipeline report\n\n");
+    let _ = writeln!(
+        text,
+        "Everything below was computed from the exported artifacts run by `snn-infer` (not from the Burn models), on a dataset of {:.1} min of flight.\n",
+        report.dataset_minutes
+    );
+    text.push_str("## Stages\n\n| Stage | This run | Wall time (s) |\n|---|---|---:|\n");
+    for s in stages {
+        let _ = writeln!(text, "| {} | {} | {:.1} |", s.name, s.outcome.describe(), s.wall_s);
+    }
+    text.push_str("\n## Training\n\nValidation RMSE at the best epoch (physical units: deg, deg/s, µs).\n\n| Network | Best epoch | Validation RMSE |\n|---|---:|---|\n");
+    for t in &report.training {
+        let values: Vec<String> = t.best.validation_rmse.iter().map(|(t, v)| format!("{t} {v:.3}")).collect();
+        let _ = writeln!(text, "| {} | {} | {} |", t.network, t.best.epoch, values.join(", "));
+    }
+    text.push_str("\n## Export parity\n\nEvery runtime replays the parity vector the trained model wrote (tolerance 1e-4, scaled units).\n");
+    for (name, parity) in &report.parity {
+        let _ = write!(text, "\n**{name}**: {parity}");
+    }
+    text.push_str("\n## Estimation and control (segment-level RMSE)\n\n");
+    text.push_str(&table_markdown(&report.offline));
+    if let Some(real) = &report.real {
+        text.push('\n');
+        text.push_str(&table_markdown(real));
+    }
+    text.push('\n');
+    text.push_str(&table_markdown(&report.closed_loop.table));
+    text.push_str("\n## Closed loop against the baseline\n\nThe same reference profiles and disturbances flown by the baseline PID and by the exported cascades; tracking of the Madgwick estimate (RLS pitch, yaw) against the reference.\n\n");
+    text.push_str(&tracking_markdown("Pitch steps (pitch-offset instances)", &report.closed_loop.pitch));
+    if let Some(yaw) = &report.closed_loop.yaw {
+        text.push('\n');
+        text.push_str(&tracking_markdown("Yaw steps (yaw-offset instances)", yaw));
+    }
+    if !report.hover.is_empty() {
+        text.push_str("\n#### Yaw drift over a hover\n\nYaw reference held at 0; the estimate drift is how far the flyer's own yaw (Madgwick without magnetometer, or integrated yaw rate) moved from the true heading, the heading change how far the robot actually turned.\n\n| Flyer | Yaw estimate drift (°) | True heading change (°) |\n|---|---:|---:|\n");
+        for h in &report.hover {
+            let _ = writeln!(text, "| {} | {:.2} | {:.2} |", h.flyer, h.estimate_drift_deg, h.heading_change_deg);
+        }
+    }
+    text.push_str("\n## Flapping-frequency generalisation\n\nPitch tracking RMSE (°) of the pitch-step profile with the robot's CPG and RLS clock at each flapping frequency (the networks were trained around the nominal one); in brackets the wingbeat frequency the servos actually flapped at (a CPG-agnostic controller makes its own rhythm) and the steps with a servo at its limit.\n\n| Frequency (Hz) |");
+    if let Some(first) = report.sweep.first() {
+        for r in &first.results {
+            let _ = write!(text, " {} |", r.flyer);
+        }
+        text.push_str("\n|---:|");
+        text.push_str(&"---:|".repeat(first.results.len()));
+        text.push('\n');
+    }
+    for point in &report.sweep {
+        let _ = write!(text, "| {:.2} |", point.frequency_hz);
+        for r in &point.results {
+            let flapped = r.flapping_hz.map_or("—".to_owned(), |f| format!("{f:.2} Hz"));
+            let _ = write!(text, " {} [{flapped}, {}] |", cell(r.tracking), saturation(r));
+        }
+        text.push('\n');
+    }
+    text.push_str("\n## Onboard cost (this host)\n\nEach runtime flies the cascade over its parity flight (fastest of 5 runs of 1000 steps). Flash is the artifact; neuron state is the RAM that grows with the networks (the Cortex-M7 firmware, `firmware/qemu-m7`, reports instructions per step and its whole RAM).\n\n| Cascade | Runtime | ns/step | Activity per layer (%) | Flash (B) | Neuron state (B) | Max abs error (scaled) |\n|---|---|---:|---|---:|---:|---:|\n");
+    for c in &report.costs {
+        for r in &c.runtimes {
+            let activity: Vec<String> = r.activity_percent.iter().map(|a| format!("{a:.1}")).collect();
+            let _ = writeln!(
+                text,
+                "| {} | {} | {} | {} | {} | {} | {:.1e} |",
+                c.name,
+                r.runtime,
+                r.ns_per_step,
+                activity.join(" / "),
+                c.artifact_bytes,
+                c.state_bytes,
+                r.max_error_scaled
+            );
+        }
+    }
+    text.push_str("\n## Plots\n\n");
+    for (file, what) in PLOTS {
+        let _ = writeln!(text, "- [{file}]({file}): {what}");
+    }
+    text
+}
+
+const PLOTS: [(&str, &str); 6] = [
+    ("estimates.png", "estimators against Madgwick on a held-out flight"),
+    ("offsets.png", "learned pitch offsets against the PID labels on that flight"),
+    ("tracking-pitch.png", "closed-loop pitch tracking, baseline and cascades"),
+    ("tracking-yaw.png", "closed-loop yaw tracking, baseline and cascades"),
+    ("sweep.png", "pitch tracking across flapping frequencies"),
+    ("cost.png", "per-step cost, flash and neuron-state bytes of the pitch-offset cascades"),
+];
+
+fn time_series(log: &FlightLog, values: &[f32], dt: f32) -> Vec<(f32, f32)> {
+    values.iter().enumerate().take(log.len()).map(|(k, v)| (k as f32 * dt, *v)).collect()
+}
+
+fn series(label: &str, points: Vec<(f32, f32)>, dashed: bool) -> Series {
+    Series { label: label.to_owned(), points, dashed }
+}
+
+/// Writes `report.md` and the plots into `dir`.
+pub fn write(
+    dir: &Path,
+    report: &Report,
+    stages: &[StageRecord],
+    dt: f32,
+    stack: &snn_infer::stack::StackConfig,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    if let Some(example) = &report.example {
+        let (name, log, outputs) = (&example.flight, &example.log, &example.outputs);
+        let labels = |c: Column| log.get(c).map(|v| v.to_vec()).unwrap_or_default();
+        // Yaw unwrapped and from 0, so that a turn past ±180° stays a line.
+        let relative = |v: Vec<f32>| {
+            let mut previous = v.first().copied().unwrap_or(0.0);
+            let mut total = 0.0;
+            v.iter()
+                .map(|y| {
+                    total += wrap_deg(y - previous);
+                    previous = *y;
+                    total
+                })
+                .collect::<Vec<f32>>()
+        };
+        let mut panels = Vec::new();
+        for (axis, title, column) in
+            [(1, "Pitch", Column::Pitch), (0, "Roll", Column::Roll), (2, "Yaw (from yaw rate)", Column::Yaw)]
+        {
+            let truth = if axis == 2 { relative(labels(column)) } else { labels(column) };
+            let mut s = vec![series("Madgwick", time_series(log, &truth, dt), false)];
+            for (flyer, o) in outputs {
+                let values: Vec<f32> = o.attitude_deg.iter().map(|a| a[axis]).collect();
+                let values = if axis == 2 { relative(values) } else { values };
+                s.push(series(flyer, time_series(log, &values, dt), false));
+            }
+            panels.push(Panel { title: format!("{title}, {name}"), y_label: "deg".into(), series: s });
+        }
+        plot::lines(&dir.join("estimates.png"), "time (s)", &panels)?;
+        let mut s = vec![series("PID label", time_series(log, &labels(Column::OffsetPitch), dt), true)];
+        for (flyer, o) in outputs {
+            let values: Vec<f32> = o
+                .commands
+                .iter()
+                .map(|c| c.output(snn_infer::artifact::Channel::OffsetPitch).unwrap_or(f32::NAN))
+                .collect();
+            s.push(series(flyer, time_series(log, &values, dt), false));
+        }
+        let panel = Panel { title: format!("Pitch offset, {name}"), y_label: "deg".into(), series: s };
+        plot::lines(&dir.join("offsets.png"), "time (s)", &[panel])?;
+    }
+    for (file, run, yaw) in [
+        ("tracking-pitch.png", Some(&report.closed_loop.pitch), false),
+        ("tracking-yaw.png", report.closed_loop.yaw.as_ref(), true),
+    ] {
+        let Some(run) = run else { continue };
+        let mut s = Vec::new();
+        for (i, (flyer, flown)) in run.first_flights.iter().enumerate() {
+            let log = &flown.labelled;
+            let column = |c: Column| log.get(c).map(|v| v.to_vec()).unwrap_or_default();
+            if i == 0 {
+                let reference = column(if yaw { Column::RefYaw } else { Column::RefPitch });
+                s.push(series("reference", time_series(log, &reference, dt), true));
+            }
+            let tracked =
+                if yaw { column(Column::Yaw) } else { rls_pitch(stack, &column(Column::Pitch), &log.gap_steps()) };
+            s.push(series(flyer, time_series(log, &tracked, dt), false));
+        }
+        let title = if yaw { "Closed-loop yaw (Madgwick)" } else { "Closed-loop pitch (RLS of Madgwick)" };
+        plot::lines(&dir.join(file), "time (s)", &[Panel { title: title.into(), y_label: "deg".into(), series: s }])?;
+    }
+    let flyers: Vec<String> =
+        report.sweep.first().map(|p| p.results.iter().map(|r| r.flyer.clone()).collect()).unwrap_or_default();
+    let sweep: Vec<Series> = flyers
+        .iter()
+        .enumerate()
+        .map(|(i, flyer)| {
+            let points = report
+                .sweep
+                .iter()
+                .map(|p| (p.frequency_hz, p.results[i].tracking.map_or(f32::NAN, |t| t.mean as f32)))
+                .collect();
+            series(flyer, points, false)
+        })
+        .collect();
+    plot::lines(
+        &dir.join("sweep.png"),
+        "flapping frequency (Hz)",
+        &[Panel {
+            title: "Pitch tracking RMSE across flapping frequencies".into(),
+            y_label: "deg".into(),
+            series: sweep,
+        }],
+    )?;
+    // The pitch-offset cascades stand for their kind (the others differ only in the
+    // controller's outputs); the table has them all.
+    let pitch_cascades: Vec<_> = report.costs.iter().filter(|c| c.name.ends_with("-pitch")).collect();
+    let per_step = pitch_cascades
+        .iter()
+        .flat_map(|c| c.runtimes.iter().map(|r| (r.runtime.to_owned(), r.ns_per_step as f64)))
+        .collect();
+    let kind = |c: &crate::onboard::CascadeCost| if c.spiking { "SNN" } else { "ANN" }.to_owned();
+    plot::bars(
+        &dir.join("cost.png"),
+        &[
+            BarPanel { title: "Per control step (host)".into(), y_label: "ns".into(), bars: per_step },
+            BarPanel {
+                title: "Flash (artifact)".into(),
+                y_label: "bytes".into(),
+                bars: pitch_cascades.iter().map(|c| (kind(c), c.artifact_bytes as f64)).collect(),
+            },
+            BarPanel {
+                title: "Neuron state (RAM)".into(),
+                y_label: "bytes".into(),
+                bars: pitch_cascades.iter().map(|c| (kind(c), c.state_bytes as f64)).collect(),
+            },
+        ],
+    )?;
+    let text = markdown(report, stages);
+    let path = dir.join("report.md");
+    write_atomically(&path, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(&path, e)))
+}

@@ -1,0 +1,207 @@
+//! The pipeline end to end on a tiny config (small networks, 2.5 min of data): every
+//! stage's output exists and parses, a re-run skips everything, a changed input redoes
+//! exactly the stages downstream of it. With `AIRPULSE_DIR` (set by `.ci/run`) the real
+//! logs are imported and evaluated too.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use snn_train::evaluation::Deployed;
+use snn_train::pipeline::{LoadedPipeline, Outcome, PipelineProgress, StageRecord};
+use snn_train::train::{EpochMetrics, Progress};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+}
+
+fn quoted(path: &Path) -> String {
+    format!("{:?}", path.to_string_lossy())
+}
+
+/// Tiny training configs beside the pipeline config, each extending the repository's.
+fn write_configs(dir: &Path, real_logs: Option<&Path>) -> PathBuf {
+    let configs = repo().join("configs");
+    let networks = [
+        ("estimator", "est", "[8, 8]", "[false, true]"),
+        ("pitch_controller", "ctrl-pitch", "[8]", "[true]"),
+        ("yaw_controller", "ctrl-yaw", "[8]", "[true]"),
+        ("pwm_controller", "ctrl-pwm", "[8]", "[true]"),
+        ("ann_estimator", "ann-est", "[8, 8]", "[false, true]"),
+        ("ann_pitch_controller", "ann-ctrl-pitch", "[8]", "[true]"),
+        ("ann_yaw_controller", "ann-ctrl-yaw", "[8]", "[true]"),
+    ];
+    let mut table = String::from("[networks]\n");
+    for (key, name, hidden, recurrent) in networks {
+        let file = dir.join(format!("{name}.toml"));
+        let text = format!(
+            "extends = {}\n[model]\nhidden = {hidden}\nrecurrent = {recurrent}\n",
+            quoted(&configs.join(format!("{name}.toml")))
+        );
+        std::fs::write(&file, text).unwrap();
+        table.push_str(&format!("{key} = {}\n", quoted(&file)));
+    }
+    let real = real_logs.map(|r| format!("real_logs = {}\n", quoted(r))).unwrap_or_default();
+    let text = format!(
+        "extends = {}\nout = \"run\"\n{real}\
+         datagen_overrides = [\"flight_duration_s=30.0\", \"demonstration_minutes=1.0\", \"synthetic_minutes=1.5\"]\n\
+         training_overrides = [\"epochs=2\", \"max_batches_per_epoch=2\", \"batch_size=4\", \"data.window_steps=400\", \"data.stride_steps=400\"]\n\
+         {table}\n[evaluation]\nflights = 1\nflight_s = 15.0\nhover_s = 5.0\nsegment_s = 5.0\nsweep_hz = [2.0, 4.0]\n",
+        quoted(&configs.join("pipeline.toml"))
+    );
+    let path = dir.join("pipeline.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+struct Quiet;
+
+impl Progress for Quiet {
+    fn epoch(&self, _: usize, _: usize, _: usize) {}
+    fn batch(&self, _: usize, _: f64) {}
+    fn epoch_done(&self, _: &EpochMetrics, _: bool) {}
+}
+
+impl PipelineProgress for Quiet {
+    fn stage(&self, _: &str, _: Outcome) {}
+    fn flights(&self, _: usize, _: usize) {}
+    fn training(&self) -> &dyn Progress {
+        self
+    }
+}
+
+fn outcomes(records: &[StageRecord]) -> Vec<(String, Outcome)> {
+    records.iter().map(|r| (r.name.clone(), r.outcome)).collect()
+}
+
+/// Width and height from a PNG's signature and IHDR chunk.
+fn png_size(path: &Path) -> (u32, u32) {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} is not a PNG", path.display());
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let word = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+    (word(16), word(20))
+}
+
+#[test]
+fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
+    let dir = std::env::temp_dir().join(format!("snn-train-test-pipeline-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let real = std::env::var_os("AIRPULSE_DIR").map(PathBuf::from);
+    if real.is_none() {
+        eprintln!("NOTE: AIRPULSE_DIR is not set: the pipeline test runs without real logs");
+    }
+    let config = write_configs(&dir, real.as_deref());
+
+    // The CLI, as the README runs it: the tables end up on stdout.
+    let output =
+        Command::new(env!("CARGO_BIN_EXE_snn-train")).args(["pipeline", "--config"]).arg(&config).output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "pipeline failed: {}\n{stdout}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.contains("## Estimation and control"), "{stdout}");
+
+    let run = dir.join("run");
+    // Dataset and parity flight.
+    let manifest = datagen::dataset::Manifest::load(&run.join("data")).unwrap();
+    assert_eq!(manifest.flights.len(), 5);
+    for flight in &manifest.flights {
+        datagen::log::FlightLog::read(&run.join("data").join(&flight.file)).unwrap();
+    }
+    assert!(datagen::log::FlightLog::read(&run.join("parity-flight.csv")).unwrap().len() >= 2500);
+    // Real logs, when given.
+    if let Some(real) = &real {
+        let count = std::fs::read_dir(real)
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "csv"))
+            .count();
+        let imported: Vec<_> = std::fs::read_dir(run.join("real")).unwrap().map(|e| e.unwrap().path()).collect();
+        assert_eq!(imported.len(), count);
+        for log in imported {
+            assert!(!datagen::log::FlightLog::read(&log).unwrap().is_empty());
+        }
+    }
+    // Trained networks: checkpoints and metrics of both epochs.
+    for name in ["est", "ctrl-pitch", "ctrl-yaw", "ctrl-pwm", "ann-est", "ann-ctrl-pitch", "ann-ctrl-yaw"] {
+        let train = run.join("train").join(name);
+        assert!(train.join("best.bin").is_file() && train.join("checkpoint.bin").is_file(), "{name}");
+        let best = snn_train::report::best_epoch(&train.join("metrics.csv")).unwrap();
+        let rmse = &best.validation_rmse;
+        assert!((1..=2).contains(&best.epoch) && !rmse.is_empty() && rmse.iter().all(|(_, v)| v.is_finite()), "{name}");
+    }
+    // Artifacts: they parse, hold a cascade of 8-neuron layers, and their parity vectors
+    // feed the onboard profiler.
+    for name in ["snn-pitch", "snn-yaw", "snn-pwm", "ann-pitch", "ann-yaw"] {
+        let deployed = Deployed::load(name, &run.join("artifacts").join(format!("{name}.snn"))).unwrap();
+        assert_eq!(deployed.spiking(), name.starts_with("snn"));
+        let artifact = deployed.artifact().unwrap();
+        assert_eq!(artifact.estimator().unwrap().hidden_neurons(), 16);
+        assert_eq!(artifact.controller().unwrap().hidden_neurons(), 8);
+        assert!(snn_train::onboard::parity_rows(&deployed, 1000).unwrap().len() > 1000);
+        let summary = std::fs::read_to_string(run.join("artifacts").join(format!("{name}.export.txt"))).unwrap();
+        assert!(summary.contains("onboard cascade"), "{summary}");
+    }
+    // The report: every table, and every plot a real PNG.
+    let report = std::fs::read_to_string(run.join("report/report.md")).unwrap();
+    for title in [
+        "## Stages",
+        "## Training",
+        "## Export parity",
+        "### Offline replay on held-out flights",
+        "### Closed loop in the simulator",
+        "#### Pitch steps",
+        "#### Yaw steps",
+        "#### Yaw drift over a hover",
+        "## Flapping-frequency generalisation",
+        "| 2.00 |",
+        "| 4.00 |",
+        "## Onboard cost",
+    ] {
+        assert!(report.contains(title), "report lacks {title:?}:\n{report}");
+    }
+    assert_eq!(report.contains("### Real flight logs"), real.is_some());
+    for plot in ["estimates", "offsets", "tracking-pitch", "tracking-yaw", "sweep", "cost"] {
+        let (width, height) = png_size(&run.join(format!("report/{plot}.png")));
+        assert!(width >= 800 && height >= 300, "{plot}: {width}×{height}");
+    }
+
+    // Unchanged: everything is skipped.
+    let loaded = LoadedPipeline::load(&config, &[]).unwrap();
+    let again = snn_train::pipeline::run(&loaded, &Quiet).unwrap();
+    assert!(again.stages.iter().all(|s| s.outcome == Outcome::Skipped), "{:?}", outcomes(&again.stages));
+    assert_eq!(again.tables, report);
+
+    // A changed evaluation redoes the report only; a changed controller config its training,
+    // its exports and the report.
+    let loaded = LoadedPipeline::load(&config, &["evaluation.flight_s=16.0".into()]).unwrap();
+    let changed = snn_train::pipeline::run(&loaded, &Quiet).unwrap();
+    let ran: Vec<String> =
+        changed.stages.iter().filter(|s| s.outcome != Outcome::Skipped).map(|s| s.name.clone()).collect();
+    assert_eq!(ran, ["report"]);
+    let pitch = dir.join("ctrl-pitch.toml");
+    let text = std::fs::read_to_string(&pitch).unwrap();
+    std::fs::write(&pitch, format!("{text}[optimizer]\nlearning_rate = 2e-3\n")).unwrap();
+    let changed = snn_train::pipeline::run(&LoadedPipeline::load(&config, &[]).unwrap(), &Quiet).unwrap();
+    let ran: Vec<String> =
+        changed.stages.iter().filter(|s| s.outcome != Outcome::Skipped).map(|s| s.name.clone()).collect();
+    assert_eq!(ran, ["train-ctrl-pitch", "export-snn-pitch", "report"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_pipeline_configs_are_refused_naming_the_key() {
+    let dir = std::env::temp_dir().join(format!("snn-train-test-pipeline-bad-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = write_configs(&dir, None);
+    let refused = |overrides: &[&str], key: &str| {
+        let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        let error = LoadedPipeline::load(&config, &overrides).unwrap_err().to_string();
+        assert!(error.contains(key), "{overrides:?}: {error}");
+    };
+    refused(&["evaluation.segment_s=0.0"], "evaluation.segment_s");
+    refused(&["evaluation.sweep_hz=[]"], "evaluation.sweep_hz");
+    refused(&["evaluation.flights=0"], "evaluation.flights");
+    refused(&["real_logs=\"/nonexistent/airpulse\""], "real_logs");
+    refused(&["networks.unknown=\"x.toml\""], "unknown");
+    let _ = std::fs::remove_dir_all(&dir);
+}
