@@ -65,6 +65,7 @@ pub fn fly(
     let bias_dps = bias.bias_dps().unwrap_or([0.0; 3]);
 
     let mut cpg = stack.cpg();
+    let mut tracker = StrokeTracker::new(2.0 * PI * setup.frequency_hz[0], stack.cpg.amplitude_deg);
     let mut pending: VecDeque<Command> = VecDeque::new();
     let mut log_columns: Vec<(Column, Vec<f32>)> = [
         Column::GyroX,
@@ -132,13 +133,19 @@ pub fn fly(
                 (strokes, if flying { pulses } else { servos.pulses(None) })
             }
         };
+        // The body's wingbeat follows the wings: the CPG's rhythm for CPG offsets, the
+        // strokes' own rhythm for direct pulses (a CPG-agnostic controller's).
+        let wing = match (applied, strokes) {
+            (Command::Pulses(_), Some(s)) => tracker.update(0.5 * (s.left_deg + s.right_deg), dt),
+            _ => {
+                tracker.follow(phase, 2.0 * PI * frequency, amplitude);
+                (phase, 2.0 * PI * frequency, amplitude)
+            }
+        };
         if let Some(kick) = pilot_step.kick_dps.filter(|_| sim.flying()) {
             sim.kick(kick);
         }
-        sim.advance(
-            WingInput { strokes, phase_rad: phase, phase_rate_rad_s: 2.0 * PI * frequency, amplitude_deg: amplitude },
-            rng,
-        );
+        sim.advance(WingInput { strokes, phase_rad: wing.0, phase_rate_rad_s: wing.1, amplitude_deg: wing.2 }, rng);
 
         let row = [
             sample.gyro_dps[0],
@@ -180,4 +187,130 @@ pub fn fly(
         log.set(Column::RefYaw, ref_yaw);
     }
     log
+}
+
+/// The wingbeat of directly commanded strokes, followed online: phase, rate and amplitude
+/// of the symmetric stroke, as the CPG would report them (phase 0 at an upward crossing of
+/// the stroke's mid-range). Rate and amplitude come from the last whole cycle; without a
+/// crossing for 1 s the wings count as no longer flapping.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct StrokeTracker {
+    phase_rad: f32,
+    rate_rad_s: f32,
+    amplitude_deg: f32,
+    /// Extremes of the current cycle, and the mid-range of the last one.
+    high_deg: f32,
+    low_deg: f32,
+    middle_deg: f32,
+    previous_deg: Option<f32>,
+    /// Since the last upward crossing, s (`None` before the first).
+    since_crossing_s: Option<f32>,
+    /// Gone below the mid-range since the last crossing (hysteresis against jitter).
+    armed: bool,
+}
+
+impl StrokeTracker {
+    fn new(rate_rad_s: f32, amplitude_deg: f32) -> Self {
+        StrokeTracker {
+            phase_rad: 0.0,
+            rate_rad_s,
+            amplitude_deg,
+            high_deg: f32::NEG_INFINITY,
+            low_deg: f32::INFINITY,
+            middle_deg: 0.0,
+            previous_deg: None,
+            since_crossing_s: None,
+            armed: false,
+        }
+    }
+
+    /// Takes the CPG's state while the CPG makes the rhythm.
+    fn follow(&mut self, phase_rad: f32, rate_rad_s: f32, amplitude_deg: f32) {
+        *self = StrokeTracker { phase_rad, rate_rad_s, amplitude_deg, ..StrokeTracker::new(rate_rad_s, amplitude_deg) };
+    }
+
+    /// One commanded symmetric stroke, deg; returns `(phase, rate, amplitude)` for the step.
+    fn update(&mut self, stroke_deg: f32, dt: f32) -> (f32, f32, f32) {
+        self.high_deg = self.high_deg.max(stroke_deg);
+        self.low_deg = self.low_deg.min(stroke_deg);
+        let band = 0.25 * self.amplitude_deg;
+        if stroke_deg < self.middle_deg - band {
+            self.armed = true;
+        }
+        let mut advanced = false;
+        if let Some(previous) = self.previous_deg
+            && self.armed
+            && previous < self.middle_deg
+            && stroke_deg >= self.middle_deg
+        {
+            // Crossed between the samples: interpolate when.
+            let after_s = dt * (stroke_deg - self.middle_deg) / (stroke_deg - previous).max(1e-6);
+            if let Some(since) = self.since_crossing_s {
+                let period_s = since + dt - after_s;
+                if period_s > 0.1 && period_s < 2.0 {
+                    self.rate_rad_s = 2.0 * std::f32::consts::PI / period_s;
+                }
+                self.amplitude_deg = 0.5 * (self.high_deg - self.low_deg);
+                self.middle_deg = 0.5 * (self.high_deg + self.low_deg);
+            }
+            self.since_crossing_s = Some(after_s);
+            self.phase_rad = self.rate_rad_s * after_s;
+            (self.high_deg, self.low_deg, self.armed) = (stroke_deg, stroke_deg, false);
+            advanced = true;
+        }
+        if !advanced {
+            if let Some(since) = self.since_crossing_s.as_mut() {
+                *since += dt;
+                if *since > 1.0 {
+                    self.amplitude_deg = 0.0;
+                }
+            }
+            if self.previous_deg.is_some() {
+                self.phase_rad = snn_infer::angle::wrap_phase_rad(self.phase_rad + self.rate_rad_s * dt);
+            }
+        }
+        // The mid-range before the first whole cycle: the first stroke seen.
+        if self.previous_deg.is_none() {
+            self.middle_deg = stroke_deg;
+        }
+        self.previous_deg = Some(stroke_deg);
+        (self.phase_rad, self.rate_rad_s, self.amplitude_deg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stroke_tracker_locks_onto_another_rhythm() {
+        // Strokes of a 2.5 Hz, 50° wingbeat with a 4° mean; the tracker starts at 3.25 Hz, 64°.
+        let (dt, rate) = (0.01_f32, 2.0 * PI * 2.5);
+        let mut tracker = StrokeTracker::new(2.0 * PI * 3.25, 64.0);
+        let mut worst_late_phase_error = 0.0_f32;
+        for k in 0..400 {
+            let true_phase = snn_infer::angle::wrap_phase_rad(rate * k as f32 * dt + 1.0);
+            let (phase, rate_rad_s, amplitude) = tracker.update(4.0 + 50.0 * true_phase.sin(), dt);
+            if k >= 200 {
+                let error = snn_infer::angle::wrap_deg((phase - true_phase).to_degrees()).abs();
+                worst_late_phase_error = worst_late_phase_error.max(error);
+                assert!((rate_rad_s / rate - 1.0).abs() < 0.03, "rate {rate_rad_s} at step {k}");
+                assert!((amplitude - 50.0).abs() < 2.5, "amplitude {amplitude} at step {k}");
+            }
+        }
+        assert!(worst_late_phase_error < 10.0, "phase error {worst_late_phase_error}°");
+    }
+
+    #[test]
+    fn stroke_tracker_sees_wings_stop() {
+        let mut tracker = StrokeTracker::new(2.0 * PI * 3.25, 64.0);
+        for k in 0..100 {
+            tracker.update(60.0 * (2.0 * PI * 3.25 * k as f32 * 0.01).sin(), 0.01);
+        }
+        let mut last = (0.0, 0.0, 1.0);
+        for _ in 0..150 {
+            last = tracker.update(5.0, 0.01);
+        }
+        assert_eq!(last.2, 0.0);
+    }
 }

@@ -170,6 +170,14 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     assert!(again.stages.iter().all(|s| s.outcome == Outcome::Skipped), "{:?}", outcomes(&again.stages));
     assert_eq!(again.tables, report);
 
+    // A stage interrupted after it started (no `.done`) is resumed with the same inputs,
+    // and what depends on it stays valid.
+    std::fs::remove_file(run.join("stages/train-est.done")).unwrap();
+    let resumed = snn_train::pipeline::run(&loaded, &Quiet).unwrap();
+    let touched: Vec<(String, Outcome)> =
+        outcomes(&resumed.stages).into_iter().filter(|(_, o)| *o != Outcome::Skipped).collect();
+    assert_eq!(touched, [("train-est".to_owned(), Outcome::Resumed)]);
+
     // A changed evaluation redoes the report only; a changed controller config its training,
     // its exports and the report.
     let loaded = LoadedPipeline::load(&config, &["evaluation.flight_s=16.0".into()]).unwrap();
