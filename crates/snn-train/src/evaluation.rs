@@ -375,6 +375,17 @@ pub struct TableRow {
     pub cells: Vec<Option<Stat>>,
 }
 
+impl TableRow {
+    fn new(group: &str, signal: Signal, cells: impl Iterator<Item = Option<Stat>>) -> TableRow {
+        TableRow {
+            group: group.to_owned(),
+            task: signal.task().to_owned(),
+            signal: signal.label().to_owned(),
+            cells: cells.collect(),
+        }
+    }
+}
+
 /// The pitch-offset and yaw-offset instances of one kind of network.
 #[derive(Debug, Clone, Copy)]
 pub struct Instances<'a> {
@@ -416,12 +427,7 @@ pub fn offline_table(
             continue;
         }
         for signal in instance_signals(yaw) {
-            rows.push(TableRow {
-                group: group.to_owned(),
-                task: signal.task().to_owned(),
-                signal: signal.label().to_owned(),
-                cells: scores.iter().map(|s| s.as_ref().and_then(|s| s.stat(signal))).collect(),
-            });
+            rows.push(TableRow::new(group, signal, scores.iter().map(|s| s.as_ref().and_then(|s| s.stat(signal)))));
         }
     }
     Ok(Table {
@@ -452,12 +458,7 @@ pub fn real_log_table(
             scores.push(s);
         }
         for signal in Signal::ESTIMATION {
-            rows.push(TableRow {
-                group: name.clone(),
-                task: signal.task().to_owned(),
-                signal: signal.label().to_owned(),
-                cells: scores.iter().map(|s| s.stat(signal)).collect(),
-            });
+            rows.push(TableRow::new(name, signal, scores.iter().map(|s| s.stat(signal))));
         }
     }
     Ok(Table {
@@ -714,17 +715,13 @@ pub fn closed_loop_evaluation(
         let run = closed_loop(config, &flights, &networks, tracked, &signals, segments)?;
         let order: Vec<Signal> = Signal::ESTIMATION.into_iter().chain([tracked, signals[4]]).collect();
         for signal in order {
-            table_rows.push(TableRow {
-                group: group.to_owned(),
-                task: signal.task().to_owned(),
-                signal: signal.label().to_owned(),
-                cells: kinds
-                    .iter()
-                    .map(|(name, _)| {
-                        networks.iter().position(|(n, _)| n == name).and_then(|i| run.scores[i].stat(signal))
-                    })
-                    .collect(),
-            });
+            table_rows.push(TableRow::new(
+                group,
+                signal,
+                kinds.iter().map(|(name, _)| {
+                    networks.iter().position(|(n, _)| n == name).and_then(|i| run.scores[i].stat(signal))
+                }),
+            ));
         }
         runs.push(Some(run));
     }
