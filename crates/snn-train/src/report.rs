@@ -109,8 +109,8 @@ fn tracking_markdown(title: &str, run: &ClosedLoopRun) -> String {
     text
 }
 
-/// The whole report as Markdown.
-pub fn markdown(report: &Report, stages: &[StageRecord]) -> String {
+/// The whole report as Markdown; `plots` lists the plot files drawn beside it.
+pub fn markdown(report: &Report, stages: &[StageRecord], plots: &[&str]) -> String {
     let mut text = String::from("# Pipeline report\n\n");
     let _ = writeln!(
         text,
@@ -185,7 +185,7 @@ pub fn markdown(report: &Report, stages: &[StageRecord]) -> String {
         }
     }
     text.push_str("\n## Plots\n\n");
-    for (file, what) in PLOTS {
+    for (file, what) in PLOTS.iter().filter(|(file, _)| plots.contains(file)) {
         let _ = writeln!(text, "- [{file}]({file}): {what}");
     }
     text
@@ -325,7 +325,8 @@ pub fn write(
             },
         ],
     )?;
-    let text = markdown(report, stages);
+    let drawn: Vec<&str> = PLOTS.iter().map(|(file, _)| *file).filter(|file| dir.join(file).is_file()).collect();
+    let text = markdown(report, stages, &drawn);
     let path = dir.join("report.md");
     write_atomically(&path, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(&path, e)))
 }
