@@ -52,6 +52,8 @@ pub enum Channel {
     OffsetYaw = 15,
     PwmLeft = 16,
     PwmRight = 17,
+    /// The yaw rate without the wingbeat's oscillation (yaw change over the last wingbeat).
+    YawRateSlow = 18,
 }
 
 impl Channel {
@@ -60,7 +62,7 @@ impl Channel {
         [Channel::GyroX, Channel::GyroY, Channel::GyroZ, Channel::AccX, Channel::AccY, Channel::AccZ];
 
     /// Every channel, in code order.
-    pub const ALL: [Channel; 17] = [
+    pub const ALL: [Channel; 18] = [
         Channel::GyroX,
         Channel::GyroY,
         Channel::GyroZ,
@@ -78,6 +80,7 @@ impl Channel {
         Channel::OffsetYaw,
         Channel::PwmLeft,
         Channel::PwmRight,
+        Channel::YawRateSlow,
     ];
 
     /// The channel of a code.
@@ -105,7 +108,13 @@ impl Channel {
             Channel::OffsetYaw => "offset_yaw_deg",
             Channel::PwmLeft => "pwm_left_us",
             Channel::PwmRight => "pwm_right_us",
+            Channel::YawRateSlow => "yaw_rate_slow_dps",
         }
+    }
+
+    /// A yaw rate (the cascade integrates it into the yaw).
+    pub fn is_yaw_rate(self) -> bool {
+        matches!(self, Channel::YawRate | Channel::YawRateSlow)
     }
 
     /// The channel of a name.

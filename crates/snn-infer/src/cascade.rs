@@ -51,7 +51,8 @@ impl<'a, R: NetworkRuntime> NetworkEstimator<'a, R> {
             *slot = channel;
         }
         let find = |wanted: Channel| (0..network.outputs()).find(|&o| network.output_channel(o) == wanted);
-        let outputs = match (find(Channel::Roll), find(Channel::Pitch), find(Channel::YawRate)) {
+        let yaw_rate = (0..network.outputs()).find(|&o| network.output_channel(o).is_yaw_rate());
+        let outputs = match (find(Channel::Roll), find(Channel::Pitch), yaw_rate) {
             (Some(roll), Some(pitch), Some(yaw_rate)) => EstimatorOutputs { roll, pitch, yaw_rate },
             _ => return Err(ArtifactError::Malformed("estimator outputs (roll, pitch, yaw rate)")),
         };

@@ -37,13 +37,19 @@ pub enum Channel {
     Column(Column),
     /// `wrap(ref_yaw_deg − yaw_deg)`.
     YawError,
+    /// `yaw_rate_slow_dps`: the yaw change over the last wingbeat period, per second — the
+    /// yaw rate without the wingbeat's oscillation, whose integral is the yaw. The period is
+    /// the flight's mean CPG phase advance while flapping; the first rows use what precedes them.
+    YawRateSlow,
 }
 
 impl Channel {
     /// The channel called `name`, if any.
     pub fn from_name(name: &str) -> Option<Channel> {
-        if name == "yaw_error_deg" {
-            return Some(Channel::YawError);
+        match name {
+            "yaw_error_deg" => return Some(Channel::YawError),
+            "yaw_rate_slow_dps" => return Some(Channel::YawRateSlow),
+            _ => {}
         }
         Column::from_name(name).filter(|c| *c != Column::GapSteps).map(Channel::Column)
     }
@@ -56,8 +62,39 @@ impl Channel {
                 let (reference, yaw) = (log.get(Column::RefYaw)?, log.get(Column::Yaw)?);
                 Some(reference.iter().zip(yaw).map(|(r, y)| snn_infer::angle::wrap_deg(r - y)).collect())
             }
+            Channel::YawRateSlow => slow_yaw_rate(log),
         }
     }
+}
+
+/// See [`Channel::YawRateSlow`]; `None` without yaw, CPG phase or flapping rows.
+pub fn slow_yaw_rate(log: &FlightLog) -> Option<Vec<f32>> {
+    let (yaw, phase) = (log.get(Column::Yaw)?, log.get(Column::CpgPhase)?);
+    let amplitude = log.get(Column::CpgAmplitude);
+    let (gaps, time_s) = (log.gap_steps(), log.time_s());
+    let (mut advance, mut rows) = (0.0_f64, 0usize);
+    for k in 1..log.len() {
+        if gaps[k] == 0 && amplitude.is_none_or(|a| a[k] > 0.0 && a[k - 1] > 0.0) {
+            advance += f64::from(snn_infer::angle::wrap_phase_rad(phase[k] - phase[k - 1]));
+            rows += 1;
+        }
+    }
+    let advance = advance / rows.max(1) as f64;
+    if rows == 0 || advance <= 0.0 {
+        return None;
+    }
+    let period = ((std::f64::consts::TAU / advance).round() as usize).max(1);
+    Some(
+        (0..log.len())
+            .map(|k| {
+                let j = k.saturating_sub(period);
+                if j == k {
+                    return 0.0;
+                }
+                (f64::from(snn_infer::angle::wrap_deg(yaw[k] - yaw[j])) / (time_s[k] - time_s[j])) as f32
+            })
+            .collect(),
+    )
 }
 
 /// One flight's scaled signals, `[steps, channels]` row-major.
@@ -251,5 +288,30 @@ mod tests {
         assert_eq!(set.windows, vec![(0, 0), (0, 3), (0, 6), (0, 7), (2, 0)]);
         let batch = set.batch(&[3]);
         assert_eq!(batch.inputs, vec![7.0, 8.0, 9.0, 10.0]);
+    }
+
+    #[test]
+    fn slow_yaw_rate_cancels_the_wingbeat() {
+        // 3.125 Hz at 100 Hz: a wingbeat of exactly 32 rows. Yaw turns at 40 °/s through ±180°
+        // with a 3° wingbeat wobble; the slow rate is 40 °/s once a whole period precedes.
+        let (n, dt) = (300, 0.01_f64);
+        let mut log = FlightLog::new((0..n).map(|k| k as f64 * dt).collect());
+        let phase = |k: usize| (std::f64::consts::TAU * 3.125 * k as f64 * dt) as f32;
+        log.set(Column::GapSteps, vec![0.0; n]);
+        log.set(Column::CpgPhase, (0..n).map(|k| snn_infer::angle::wrap_phase_rad(phase(k))).collect());
+        log.set(Column::CpgAmplitude, vec![60.0; n]);
+        log.set(
+            Column::Yaw,
+            (0..n)
+                .map(|k| snn_infer::angle::wrap_deg(150.0 + 40.0 * (k as f64 * dt) as f32 + 3.0 * phase(k).sin()))
+                .collect(),
+        );
+        let rate = Channel::from_name("yaw_rate_slow_dps").unwrap().values(&log).unwrap();
+        assert_eq!(rate[0], 0.0);
+        for (k, r) in rate.iter().enumerate().skip(32) {
+            assert!((r - 40.0).abs() < 1e-2, "row {k}: {r}");
+        }
+        log.remove(Column::CpgPhase);
+        assert!(slow_yaw_rate(&log).is_none());
     }
 }

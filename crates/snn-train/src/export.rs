@@ -173,12 +173,12 @@ pub fn parity_vector(
     // The cascade's controller inputs, from the estimator's outputs.
     let outputs = channels(estimator.0, &estimator.0.config.data.targets, "targets")?;
     let find = |wanted: Channel| outputs.iter().position(|c| *c == wanted);
-    let (Some(roll), Some(pitch), Some(rate)) = (find(Channel::Roll), find(Channel::Pitch), find(Channel::YawRate))
-    else {
+    let yaw_rate = outputs.iter().position(|c| c.is_yaw_rate());
+    let (Some(roll), Some(pitch), Some(rate)) = (find(Channel::Roll), find(Channel::Pitch), yaw_rate) else {
         return Err(Error::key(
             &estimator.0.path,
             "data.targets",
-            "a cascade's estimator must output roll_deg, pitch_deg and yaw_rate_target_dps",
+            "a cascade's estimator must output roll_deg, pitch_deg and a yaw rate (yaw_rate_slow_dps or yaw_rate_target_dps)",
         ));
     };
     let no = estimator_trace.output_count;
