@@ -140,6 +140,18 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         let summary = std::fs::read_to_string(run.join("artifacts").join(format!("{name}.export.txt"))).unwrap();
         assert!(summary.contains("onboard cascade"), "{summary}");
     }
+    // The baseline and a cascade flying the same planned flight meet the same pilot: the same
+    // references, the same robot at take-off.
+    let dataset = datagen::dataset::DatasetConfig::load(&repo().join("configs/datagen.toml")).unwrap();
+    let entry = &snn_train::evaluation::entries("pitch_steps", 1, 10.0, 3.25, 5)[0];
+    let snn = Deployed::load("snn-pitch", &run.join("artifacts/snn-pitch.snn")).unwrap();
+    let baseline = snn_train::evaluation::fly(&dataset, entry, snn_train::evaluation::Flyer::Baseline).unwrap();
+    let network = snn_train::evaluation::fly(&dataset, entry, snn_train::evaluation::Flyer::Network(&snn)).unwrap();
+    use datagen::log::Column;
+    assert_eq!(baseline.labelled.get(Column::RefPitch), network.labelled.get(Column::RefPitch));
+    assert_eq!(baseline.labelled.get(Column::TrueYaw).unwrap()[0], network.labelled.get(Column::TrueYaw).unwrap()[0]);
+    assert_ne!(baseline.pulses_us, network.pulses_us);
+
     // The report: every table, and every plot a real PNG.
     let report = std::fs::read_to_string(run.join("report/report.md")).unwrap();
     for title in [
