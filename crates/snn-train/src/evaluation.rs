@@ -742,18 +742,19 @@ pub fn closed_loop_evaluation(
     })
 }
 
-/// Yaw over a hover: how far the flyer's own yaw estimate drifted from the truth, and how
-/// far the heading itself turned while the yaw loop held its reference.
+/// Yaw over hovers: how far the flyer's own yaw estimate drifted from the truth, and how far
+/// the heading itself turned while the yaw loop held its reference — means over the hovers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HoverDrift {
     pub flyer: String,
-    /// |estimated − true| yaw change from take-off to the end, deg.
+    /// Mean |estimated − true| yaw change from take-off to the end, deg.
     pub estimate_drift_deg: f32,
-    /// True heading change from take-off to the end, deg.
+    /// Mean |true heading change| from take-off to the end, deg.
     pub heading_change_deg: f32,
 }
 
-/// A hover at yaw reference 0 of `hover_s`, flown by the baseline and the yaw instances.
+/// `flights` hovers at yaw reference 0 of `hover_s`, flown by the baseline and the yaw
+/// instances.
 pub fn hover(
     config: &ResolvedConfig,
     evaluation: &EvaluationConfig,
@@ -777,23 +778,25 @@ pub fn hover(
     config.dataset.demonstrations.push(scenario);
     let parked_s = config.dataset.parked_s;
     let duration_s = parked_s + evaluation.hover_s;
-    let entry = &entries("hover", 1, duration_s, config.dataset.frequency.nominal_hz, evaluation.seed + 7)[0];
+    let hovers =
+        entries("hover", evaluation.flights, duration_s, config.dataset.frequency.nominal_hz, evaluation.seed + 7);
     let takeoff = (parked_s / config.stack.sample_period_s()).round() as usize;
+    // Unwrapped change of an angle from take-off to the end (a drift may pass ±180°).
+    let change = |angle: &[f32]| angle[takeoff..].windows(2).map(|w| wrap_deg(w[1] - w[0])).sum::<f32>();
     let flyers =
         std::iter::once(("baseline PID", Flyer::Baseline)).chain(networks.iter().map(|(n, d)| (*n, Flyer::Network(d))));
     flyers
         .map(|(name, flyer)| {
-            let flown = fly(&config, entry, flyer)?;
-            let truth = flown.labelled.get(Column::TrueYaw).expect("simulated flights have ground truth");
-            let estimate: Vec<f32> = flown.outputs.attitude_deg.iter().map(|a| a[2]).collect();
-            let last = truth.len() - 1;
-            let heading = wrap_deg(truth[last] - truth[takeoff]);
-            let estimated = wrap_deg(estimate[last] - estimate[takeoff]);
-            Ok(HoverDrift {
-                flyer: name.to_owned(),
-                estimate_drift_deg: wrap_deg(estimated - heading).abs(),
-                heading_change_deg: heading,
-            })
+            let (mut drift, mut heading) = (0.0, 0.0);
+            for entry in &hovers {
+                let flown = fly(&config, entry, flyer)?;
+                let truth = change(flown.labelled.get(Column::TrueYaw).expect("simulated flights have ground truth"));
+                let estimate: Vec<f32> = flown.outputs.attitude_deg.iter().map(|a| a[2]).collect();
+                drift += (change(&estimate) - truth).abs();
+                heading += truth.abs();
+            }
+            let n = hovers.len() as f32;
+            Ok(HoverDrift { flyer: name.to_owned(), estimate_drift_deg: drift / n, heading_change_deg: heading / n })
         })
         .collect()
 }

@@ -145,7 +145,7 @@ pub fn markdown(report: &Report, stages: &[StageRecord], plots: &[&str]) -> Stri
         text.push_str(&tracking_markdown("Yaw steps (yaw-offset instances)", yaw));
     }
     if !report.hover.is_empty() {
-        text.push_str("\n#### Yaw drift over a hover\n\nYaw reference held at 0; the estimate drift is how far the flyer's own yaw (Madgwick without magnetometer, or integrated yaw rate) moved from the true heading, the heading change how far the robot actually turned.\n\n| Flyer | Yaw estimate drift (°) | True heading change (°) |\n|---|---:|---:|\n");
+        text.push_str("\n#### Yaw drift over a hover\n\nYaw reference held at 0 after take-off, means over the hovers (as many as closed-loop flights); the estimate drift is how far the flyer's own yaw (Madgwick without magnetometer, or integrated yaw rate) moved from the true heading, the heading change how far the robot actually turned.\n\n| Flyer | Yaw estimate drift (°) | True heading change (°) |\n|---|---:|---:|\n");
         for h in &report.hover {
             let _ = writeln!(text, "| {} | {:.2} | {:.2} |", h.flyer, h.estimate_drift_deg, h.heading_change_deg);
         }
