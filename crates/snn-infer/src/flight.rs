@@ -52,3 +52,16 @@ pub trait Estimator {
 pub trait Controller {
     fn command(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Command;
 }
+
+// Borrowed estimators and controllers (e.g. trait objects) fly a `Cascade` too.
+impl<T: Estimator + ?Sized> Estimator for &mut T {
+    fn estimate(&mut self, imu: &ImuSample) -> Estimate {
+        (**self).estimate(imu)
+    }
+}
+
+impl<T: Controller + ?Sized> Controller for &mut T {
+    fn command(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Command {
+        (**self).command(estimate, imu, references)
+    }
+}

@@ -97,12 +97,9 @@ impl Deployed {
             bytes: bytes.len(),
             words: aligned_words(&bytes),
         };
-        let artifact = deployed.artifact()?;
-        match (artifact.estimator(), artifact.controller()) {
-            (Some(e), Some(c)) if e.kind == c.kind => Ok(deployed),
-            (Some(_), Some(_)) => Err(Error::file(path, "the cascade mixes a spiking and an ANN network")),
-            _ => Err(Error::file(path, "a cascade needs an estimator and a controller")),
-        }
+        // Checked once: every later construction of its runtimes succeeds.
+        deployed.onboard(1.0)?;
+        Ok(deployed)
     }
 
     pub fn artifact(&self) -> Result<Artifact<'_>> {
@@ -114,32 +111,44 @@ impl Deployed {
         self.artifact().ok().and_then(|a| a.estimator()).is_some_and(|e| e.kind == NeuronKind::Spiking)
     }
 
-    /// Fresh onboard networks as they fly: event-driven runtimes for spiking networks, the
-    /// dense ANN runtime for ReLU ones.
+    /// Fresh onboard networks as they fly (see [`onboard_networks`]).
     pub fn onboard(&self, sample_period_s: f32) -> Result<(Box<dyn Estimator + '_>, Box<dyn Controller + '_>)> {
-        let artifact = self.artifact()?;
-        let bad = |e: ArtifactError| Error::file(&self.path, e.to_string());
-        let (Some(e), Some(c)) = (artifact.estimator(), artifact.controller()) else {
-            return Err(Error::file(&self.path, "a cascade needs an estimator and a controller"));
-        };
-        let (ne, nc) = (e.hidden_neurons(), c.hidden_neurons());
-        Ok(match e.kind {
-            NeuronKind::Spiking => (
-                Box::new(
-                    NetworkEstimator::new(e, EventSnn::new(e, LifVecs::new(ne)).map_err(bad)?, sample_period_s)
-                        .map_err(bad)?,
-                ),
-                Box::new(NetworkController::new(c, EventSnn::new(c, LifVecs::new(nc)).map_err(bad)?).map_err(bad)?),
-            ),
-            NeuronKind::Relu => (
-                Box::new(
-                    NetworkEstimator::new(e, DenseAnn::new(e, AnnVecs::new(ne)).map_err(bad)?, sample_period_s)
-                        .map_err(bad)?,
-                ),
-                Box::new(NetworkController::new(c, DenseAnn::new(c, AnnVecs::new(nc)).map_err(bad)?).map_err(bad)?),
-            ),
-        })
+        onboard_networks(&self.artifact()?, sample_period_s, &self.path)
     }
+}
+
+/// The onboard estimator and controller of a cascade artifact as they fly: event-driven
+/// runtimes for spiking networks, the dense ANN runtime for ReLU ones. `origin` names the
+/// artifact in errors.
+pub fn onboard_networks<'a>(
+    artifact: &Artifact<'a>,
+    sample_period_s: f32,
+    origin: &Path,
+) -> Result<(Box<dyn Estimator + 'a>, Box<dyn Controller + 'a>)> {
+    let bad = |e: ArtifactError| Error::file(origin, e.to_string());
+    let (Some(e), Some(c)) = (artifact.estimator(), artifact.controller()) else {
+        return Err(Error::file(origin, "a cascade needs an estimator and a controller"));
+    };
+    if e.kind != c.kind {
+        return Err(Error::file(origin, "a cascade mixes a spiking and an ANN network"));
+    }
+    let (ne, nc) = (e.hidden_neurons(), c.hidden_neurons());
+    Ok(match e.kind {
+        NeuronKind::Spiking => (
+            Box::new(
+                NetworkEstimator::new(e, EventSnn::new(e, LifVecs::new(ne)).map_err(bad)?, sample_period_s)
+                    .map_err(bad)?,
+            ),
+            Box::new(NetworkController::new(c, EventSnn::new(c, LifVecs::new(nc)).map_err(bad)?).map_err(bad)?),
+        ),
+        NeuronKind::Relu => (
+            Box::new(
+                NetworkEstimator::new(e, DenseAnn::new(e, AnnVecs::new(ne)).map_err(bad)?, sample_period_s)
+                    .map_err(bad)?,
+            ),
+            Box::new(NetworkController::new(c, DenseAnn::new(c, AnnVecs::new(nc)).map_err(bad)?).map_err(bad)?),
+        ),
+    })
 }
 
 /// The IMU sample of row `k` (absent columns read 0).
@@ -710,8 +719,7 @@ pub fn closed_loop_evaluation(
         let flights =
             entries(&scenario.name, evaluation.flights, evaluation.flight_s, nominal, evaluation.seed + yaw as u64);
         let tracked = if yaw { Signal::YawTracking } else { Signal::PitchTracking };
-        let mut signals = Signal::ESTIMATION.to_vec();
-        signals.push(if yaw { Signal::YawOffset } else { Signal::PitchOffset });
+        let signals = instance_signals(yaw);
         let run = closed_loop(config, &flights, &networks, tracked, &signals, segments)?;
         let order: Vec<Signal> = Signal::ESTIMATION.into_iter().chain([tracked, signals[4]]).collect();
         for signal in order {

@@ -17,7 +17,7 @@ use burn::tensor::{Tensor, TensorData};
 use datagen::atomic::write_atomically;
 use datagen::log::{Column, FlightLog};
 use snn_infer::artifact::{self, Artifact, Channel, LayerSpec, NetworkSpec};
-use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator, controller_input};
+use snn_infer::cascade::{Cascade, controller_input};
 use snn_infer::flight::Estimate;
 use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifVecs, NetworkRuntime};
 use snn_infer::stack::{References, StackConfig};
@@ -25,7 +25,7 @@ use snn_infer::yaw::YawIntegrator;
 
 use crate::config::Resolved;
 use crate::error::{Error, Result};
-use crate::evaluation::{aligned_words, imu, references};
+use crate::evaluation::{aligned_words, imu, onboard_networks, references};
 use crate::model::{HiddenLayer, Network, NeuronKind};
 
 /// Minimum length of the parity flight.
@@ -308,28 +308,11 @@ pub fn check_parity(
         }
     }
     // End to end: the onboard cascade (event-driven, or ANN) against the Burn cascade.
-    if let (Some(estimator), Some(controller), Some(trace)) =
-        (artifact.estimator(), artifact.controller(), &parity.controller)
+    if let (Some(_), Some(controller), Some(trace)) = (artifact.estimator(), artifact.controller(), &parity.controller)
     {
-        let dt = stack.sample_period_s();
-        let (ne, nc) = (estimator.hidden_neurons(), controller.hidden_neurons());
-        let worst = match (estimator.kind, controller.kind) {
-            (artifact::NeuronKind::Spiking, artifact::NeuronKind::Spiking) => {
-                let e = NetworkEstimator::new(estimator, EventSnn::new(estimator, LifVecs::new(ne)).map_err(bad)?, dt)
-                    .map_err(bad)?;
-                let c = NetworkController::new(controller, EventSnn::new(controller, LifVecs::new(nc)).map_err(bad)?)
-                    .map_err(bad)?;
-                cascade_error(Cascade::new(e, c, stack.cpg(), stack.servos), trace, &controller, log)
-            }
-            (artifact::NeuronKind::Relu, artifact::NeuronKind::Relu) => {
-                let e = NetworkEstimator::new(estimator, DenseAnn::new(estimator, AnnVecs::new(ne)).map_err(bad)?, dt)
-                    .map_err(bad)?;
-                let c = NetworkController::new(controller, DenseAnn::new(controller, AnnVecs::new(nc)).map_err(bad)?)
-                    .map_err(bad)?;
-                cascade_error(Cascade::new(e, c, stack.cpg(), stack.servos), trace, &controller, log)
-            }
-            _ => return Err(Error::file(Path::new("artifact"), "a cascade mixes a spiking and an ANN network")),
-        };
+        let (mut e, mut c) = onboard_networks(&artifact, stack.sample_period_s(), Path::new("artifact"))?;
+        let cascade = Cascade::new(e.as_mut(), c.as_mut(), stack.cpg(), stack.servos);
+        let worst = cascade_error(cascade, trace, &controller, log);
         report.push(RuntimeParity {
             runtime: "onboard cascade",
             network: "end to end",

@@ -6,7 +6,7 @@
 
 use std::time::Instant;
 
-use snn_infer::artifact::{Network, NeuronKind};
+use snn_infer::artifact::NeuronKind;
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
 use snn_infer::profile::{CascadeProfile, Clock, Flight, flight_rows, profile_cascade};
 use snn_infer::runtime::{AnnStorage, AnnVecs, DenseAnn, DenseSnn, EventSnn, LifStorage, LifVecs, NetworkRuntime};
@@ -106,9 +106,7 @@ pub fn cascade_cost(deployed: &Deployed, stack: &StackConfig, repetitions: usize
             }
         };
     }
-    // Construction was checked when the artifact was exported and loaded; check it once
-    // more here with errors, so that the closures above cannot fail.
-    check(estimator, controller).map_err(|e| Error::file(&deployed.path, e))?;
+    // `Deployed::load` built these runtimes once, so the closures above cannot fail.
     let spiking = estimator.kind == NeuronKind::Spiking;
     let (runtimes, state_bytes) = if spiking {
         (
@@ -132,19 +130,4 @@ pub fn cascade_cost(deployed: &Deployed, stack: &StackConfig, repetitions: usize
         state_bytes,
         runtimes,
     })
-}
-
-fn check(estimator: Network<'_>, controller: Network<'_>) -> core::result::Result<(), String> {
-    for network in [estimator, controller] {
-        let n = network.hidden_neurons();
-        let result = match network.kind {
-            NeuronKind::Spiking => EventSnn::new(network, LifVecs::new(n)).map(drop),
-            NeuronKind::Relu => DenseAnn::new(network, AnnVecs::new(n)).map(drop),
-        };
-        result.map_err(|e| e.to_string())?;
-    }
-    if estimator.kind != controller.kind {
-        return Err("the cascade mixes a spiking and an ANN network".into());
-    }
-    Ok(())
 }
