@@ -21,8 +21,8 @@ use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use snn_infer::cascade::Cascade;
 use snn_infer::flight::{Controller, Estimator};
-use snn_infer::gyro_bias::GyroBiasConfig;
 use snn_infer::stack::StackConfig;
 
 use crate::atomic::write_atomically;
@@ -87,7 +87,6 @@ pub struct DatasetConfig {
     pub split: SplitConfig,
     pub frequency: FrequencyConfig,
     pub variation: VariationConfig,
-    pub gyro_bias: GyroBiasConfig,
     pub simulator: SimulatorConfig,
     pub imu: ImuConfig,
     pub demonstrations: Vec<ScenarioConfig>,
@@ -161,12 +160,6 @@ impl DatasetConfig {
         }
         if !(v.resting_pitch_deg.iter().all(|x| x.is_finite()) && v.resting_pitch_deg[0] <= v.resting_pitch_deg[1]) {
             return Err(key("variation.resting_pitch_deg", "[low, high] with low ≤ high"));
-        }
-        if self.gyro_bias.startup_samples == 0 {
-            return Err(key("gyro_bias.startup_samples", "≥ 1"));
-        }
-        if !positive(self.gyro_bias.max_rate_dps) {
-            return Err(key("gyro_bias.max_rate_dps", "finite and > 0"));
         }
         self.simulator
             .validate()
@@ -350,21 +343,20 @@ pub fn flight_stack(config: &ResolvedConfig, entry: &FlightEntry) -> StackConfig
 /// Flies and labels one planned flight with the baseline stack.
 pub fn generate_flight(config: &ResolvedConfig, entry: &FlightEntry) -> FlightLog {
     let stack = flight_stack(config, entry);
-    let mut estimator = stack.attitude_estimator([0.0; 3]);
-    let mut controller = stack.baseline_controller([0.0; 3]);
-    let flown = fly_entry(config, entry, &mut estimator, &mut controller);
+    let mut cascade =
+        Cascade::new(stack.attitude_estimator([0.0; 3]), stack.baseline_controller([0.0; 3]), &stack.onboard());
+    let flown = fly_entry(config, entry, &mut cascade);
     replay_stack(&flown, &stack, Start::Level).expect("the stack config was validated")
 }
 
-/// Flies one planned flight with any onboard estimator and controller (the baseline's, or
-/// a network cascade's) and returns the unlabelled log. The flight's random stream — robot
+/// Flies one planned flight with an onboard cascade (the baseline's estimator and
+/// controller, or a network cascade) and returns the unlabelled log. The flight's random stream — robot
 /// variation, references, noise — does not depend on who flies it, so the same entry flown
 /// by two controllers meets the same pilot and the same disturbances.
-pub fn fly_entry(
+pub fn fly_entry<E: Estimator, C: Controller>(
     config: &ResolvedConfig,
     entry: &FlightEntry,
-    estimator: &mut dyn Estimator,
-    controller: &mut dyn Controller,
+    cascade: &mut Cascade<E, C>,
 ) -> FlightLog {
     let d = &config.dataset;
     let scenario = [&d.demonstrations, &d.scenarios]
@@ -385,7 +377,6 @@ pub fn fly_entry(
         stack: &stack,
         simulator: &d.simulator,
         imu: &d.imu,
-        gyro_bias: d.gyro_bias,
         variation,
         frequency_hz: entry.frequency_hz,
         parked_s: d.parked_s,
@@ -393,7 +384,7 @@ pub fn fly_entry(
         resting_attitude_deg: [0.0, resting_pitch, rng.random_range(-180.0..180.0)],
     };
     let mut pilot = ScenarioPilot::new(scenario, stack.sample_period_s(), &mut rng);
-    fly(&setup, estimator, controller, &mut pilot, &mut rng)
+    fly(&setup, cascade, &mut pilot, &mut rng)
 }
 
 /// What a generation run did.

@@ -1,18 +1,21 @@
-//! The closed loop at 100 Hz: IMU → estimator → controller → CPG → simulator → IMU.
+//! The closed loop at 100 Hz: IMU → the onboard cascade → simulator → IMU.
 //!
-//! Estimator and controller are the onboard traits (`snn_infer::flight`), so the baseline
-//! stack flies here today and the learned networks plug in unchanged. The flight begins as
-//! the firmware does: the gyro bias is estimated from stationary samples (not logged), the
-//! logged part starts with the wings parked on the ground, then the robot takes off.
+//! What flies is `snn_infer::cascade::Cascade` — input guard, estimator, controller and the
+//! actuator that turns commands into servo pulses — the same code as firmware, over the
+//! baseline stack or the learned networks alike. The harness adds only what the world
+//! does: the pilot's command delay and offset perturbations (between the cascade's
+//! decision and its actuation), the flapping frequency (the CPG's, retuned each step) and
+//! take-off (amplitude zero, wings parked, before it). The flight begins as the firmware
+//! does: the gyro bias is estimated from stationary samples (not logged), the logged part
+//! starts with the wings parked on the ground, then the robot takes off.
 
 use std::collections::VecDeque;
 use std::f32::consts::PI;
 
 use rand::Rng;
-use snn_infer::cpg::{Offsets, Strokes};
+use snn_infer::cascade::Cascade;
+use snn_infer::cpg::Offsets;
 use snn_infer::flight::{Command, Controller, Estimator, ImuSample};
-use snn_infer::gyro_bias::GyroBiasConfig;
-use snn_infer::pwm::Pulses;
 use snn_infer::stack::StackConfig;
 
 use crate::imu::ImuConfig;
@@ -26,7 +29,6 @@ pub struct FlightSetup<'a> {
     pub stack: &'a StackConfig,
     pub simulator: &'a SimulatorConfig,
     pub imu: &'a ImuConfig,
-    pub gyro_bias: GyroBiasConfig,
     pub variation: FlightVariation,
     /// Flapping frequency at the start and the end of the flight (linear in between), Hz.
     pub frequency_hz: [f32; 2],
@@ -38,12 +40,11 @@ pub struct FlightSetup<'a> {
     pub resting_attitude_deg: [f32; 3],
 }
 
-/// Flies one flight; returns its log: IMU (bias-corrected, as the estimator saw it), the
-/// references flown, the CPG state, the pulses applied and the ground truth.
-pub fn fly(
+/// Flies one flight with `cascade`; returns its log: IMU (bias-corrected, as the cascade
+/// saw it), the references flown, the CPG state, the pulses applied and the ground truth.
+pub fn fly<E: Estimator, C: Controller>(
     setup: &FlightSetup,
-    estimator: &mut dyn Estimator,
-    controller: &mut dyn Controller,
+    cascade: &mut Cascade<E, C>,
     pilot: &mut dyn Pilot,
     rng: &mut impl Rng,
 ) -> FlightLog {
@@ -54,8 +55,8 @@ pub fn fly(
     let mut imu = setup.imu.init(rng);
 
     // Firmware start-up: bias from stationary samples (bounded, in case it never settles).
-    let mut bias = setup.gyro_bias.init();
-    for _ in 0..10 * setup.gyro_bias.startup_samples.max(1) {
+    let mut bias = stack.gyro_bias.init();
+    for _ in 0..10 * stack.gyro_bias.startup_samples.max(1) {
         if bias.bias_dps().is_some() {
             break;
         }
@@ -64,9 +65,8 @@ pub fn fly(
     }
     let bias_dps = bias.bias_dps().unwrap_or([0.0; 3]);
 
-    let mut cpg = stack.cpg();
     let mut tracker = StrokeTracker::new(2.0 * PI * setup.frequency_hz[0], stack.cpg.amplitude_deg);
-    let mut pending: VecDeque<Command> = VecDeque::new();
+    let mut pending: VecDeque<Option<Command>> = VecDeque::new();
     let mut log_columns: Vec<(Column, Vec<f32>)> = [
         Column::GyroX,
         Column::GyroY,
@@ -96,47 +96,32 @@ pub fn fly(
         let vibration = amplitude / setup.simulator.nominal_amplitude_deg;
         let reading = imu.read(&motion, vibration, dt, rng);
         let sample = ImuSample { gyro_dps: [0, 1, 2].map(|i| reading.gyro_dps[i] - bias_dps[i]), acc_g: reading.acc_g };
-        let estimate = estimator.estimate(&sample);
         let pilot_step = pilot.step(dt, rng);
-        let command = controller.command(&estimate, &sample, &pilot_step.references);
+        let decision = cascade.decide(&sample, &pilot_step.references);
 
         let progress = if steps > 1 { k as f32 / (steps - 1) as f32 } else { 0.0 };
         let frequency = setup.frequency_hz[0] + (setup.frequency_hz[1] - setup.frequency_hz[0]) * progress;
-        cpg.retune(frequency, amplitude, dt);
-        let phase = cpg.phase_rad();
+        cascade.actuator_mut().cpg_mut().retune(frequency, amplitude, dt);
 
-        let perturbed = match command {
-            Command::Offsets(o) if flying => Command::Offsets(Offsets {
+        let perturbed = match decision.command {
+            Some(Command::Offsets(o)) if flying => Some(Command::Offsets(Offsets {
                 pitch_deg: o.pitch_deg + pilot_step.offset_perturbation.pitch_deg,
                 yaw_deg: o.yaw_deg + pilot_step.offset_perturbation.yaw_deg,
-            }),
+            })),
             other => other,
         };
         pending.push_back(perturbed);
         let applied = if pending.len() > pilot.command_delay_steps() {
             pending.pop_front().expect("non-empty")
         } else {
-            Command::Offsets(Offsets::default())
+            Some(Command::Offsets(Offsets::default()))
         };
-        let servos = &stack.servos;
-        let (strokes, pulses): (Option<Strokes>, Pulses) = match applied {
-            Command::Offsets(offsets) => {
-                let strokes = cpg.step(offsets);
-                (strokes, servos.pulses(strokes))
-            }
-            Command::Pulses(pulses) => {
-                cpg.advance(1);
-                let strokes = flying.then(|| Strokes {
-                    left_deg: servos.left.stroke_deg(pulses.left_us),
-                    right_deg: servos.right.stroke_deg(pulses.right_us),
-                });
-                (strokes, if flying { pulses } else { servos.pulses(None) })
-            }
-        };
+        let actuation = cascade.actuate(applied.as_ref());
+        let (phase, strokes, pulses) = (actuation.cpg_phase_rad, actuation.strokes, actuation.pulses);
         // The body's wingbeat follows the wings: the CPG's rhythm for CPG offsets, the
         // strokes' own rhythm for direct pulses (a CPG-agnostic controller's).
         let wing = match (applied, strokes) {
-            (Command::Pulses(_), Some(s)) => tracker.update(0.5 * (s.left_deg + s.right_deg), dt),
+            (Some(Command::Pulses(_)), Some(s)) => tracker.update(0.5 * (s.left_deg + s.right_deg), dt),
             _ => {
                 tracker.follow(phase, 2.0 * PI * frequency, amplitude);
                 (phase, 2.0 * PI * frequency, amplitude)

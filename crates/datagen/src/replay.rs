@@ -11,7 +11,9 @@
 use snn_infer::angle::wrap_deg;
 use snn_infer::cpg::Offsets;
 use snn_infer::flight::ImuSample;
-use snn_infer::stack::{InvalidConfig, References, StackConfig, StackInput};
+use snn_infer::flight::References;
+use snn_infer::onboard::InvalidConfig;
+use snn_infer::stack::{StackConfig, StackInput};
 
 use crate::log::{Column, FlightLog};
 use crate::metrics::{Agreement, agreement};

@@ -11,7 +11,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use snn_infer::cpg::Offsets;
-use snn_infer::stack::References;
+use snn_infer::flight::References;
 
 use crate::simulator::InvalidValue;
 

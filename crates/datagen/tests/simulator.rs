@@ -11,8 +11,12 @@ use datagen::scenario::{Pilot, PilotStep};
 use datagen::simulator::{FlightVariation, Simulator};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
+use snn_infer::artifact::{ArtifactBuf, Channel, LayerSpec, NetworkSpec, NeuronKind, build};
+use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
 use snn_infer::cpg::Offsets;
-use snn_infer::stack::References;
+use snn_infer::flight::{ImuSample, References};
+use snn_infer::runtime::{EventSnn, LifVecs};
+use snn_infer::stack::StackConfig;
 
 fn silent_imu(config: &ImuConfig) -> ImuConfig {
     ImuConfig {
@@ -77,12 +81,15 @@ impl Pilot for StepPilot {
     }
 }
 
+fn baseline(stack: &StackConfig) -> Cascade<snn_infer::stack::AttitudeEstimator, snn_infer::stack::BaselineController> {
+    Cascade::new(stack.attitude_estimator([0.0; 3]), stack.baseline_controller([0.0; 3]), &stack.onboard())
+}
+
 fn setup<'a>(config: &'a datagen::dataset::ResolvedConfig, frequency_hz: f32, duration_s: f32) -> FlightSetup<'a> {
     FlightSetup {
         stack: &config.stack,
         simulator: &config.dataset.simulator,
         imu: &config.dataset.imu,
-        gyro_bias: config.dataset.gyro_bias,
         variation: FlightVariation::default(),
         frequency_hz: [frequency_hz; 2],
         parked_s: 2.0,
@@ -99,10 +106,8 @@ fn undulation_follows_the_flapping_frequency() {
         stack.cpg.frequency_hz = frequency;
         let resolved = datagen::dataset::ResolvedConfig { dataset: config.dataset.clone(), stack };
         let mut pilot = StepPilot { before_deg: -20.0, after_deg: -20.0, step_at_s: 0.0, t_s: 0.0 };
-        let mut estimator = stack.attitude_estimator([0.0; 3]);
-        let mut controller = stack.baseline_controller([0.0; 3]);
         let mut rng = StdRng::seed_from_u64(5);
-        let log = fly(&setup(&resolved, frequency, 30.0), &mut estimator, &mut controller, &mut pilot, &mut rng);
+        let log = fly(&setup(&resolved, frequency, 30.0), &mut baseline(&stack), &mut pilot, &mut rng);
         let truth: Vec<f64> = log.get(Column::TruePitch).unwrap()[300..].iter().map(|v| f64::from(*v)).collect();
         let peak = spectral_peak_hz(&truth, 0.01, 1.5, 6.0);
         assert!((peak - f64::from(frequency)).abs() <= 0.01, "{frequency} Hz flight peaks at {peak} Hz");
@@ -114,10 +119,8 @@ fn baseline_tracks_a_pitch_step() {
     let config = DatasetConfig::load(&common::config("datagen.toml")).unwrap();
     let stack = config.stack;
     let mut pilot = StepPilot { before_deg: -30.0, after_deg: -10.0, step_at_s: 15.0, t_s: 0.0 };
-    let mut estimator = stack.attitude_estimator([0.0; 3]);
-    let mut controller = stack.baseline_controller([0.0; 3]);
     let mut rng = StdRng::seed_from_u64(11);
-    let flown = fly(&setup(&config, 3.25, 30.0), &mut estimator, &mut controller, &mut pilot, &mut rng);
+    let flown = fly(&setup(&config, 3.25, 30.0), &mut baseline(&stack), &mut pilot, &mut rng);
     let log = datagen::replay::replay_stack(&flown, &stack, datagen::replay::Start::Level).unwrap();
     let (reference, slow) = (log.get(Column::RefPitch).unwrap(), log.get(Column::PitchRls).unwrap());
     let rmse = |rows: std::ops::Range<usize>| {
@@ -136,4 +139,90 @@ fn baseline_tracks_a_pitch_step() {
     assert!(transient > after, "the step must show as a transient");
     let tail: f32 = slow[2500..3000].iter().sum::<f32>() / 500.0;
     assert!((tail + 10.0).abs() < 2.0, "slow pitch settles at {tail}");
+}
+
+/// A small spiking layer whose neurons fire at different rates.
+fn layer(fan_in: usize, neurons: usize, weight: f32) -> LayerSpec {
+    let spread = |k: usize, j: usize| weight * (((k * 7 + j * 3) % 11) as f32 / 5.0 - 0.8);
+    LayerSpec {
+        neurons,
+        input_by_source: (0..fan_in * neurons).map(|i| spread(i % neurons, i / neurons)).collect(),
+        recurrent_by_source: Some((0..neurons * neurons).map(|i| 0.2 * spread(i % neurons, i / neurons)).collect()),
+        current_leak: vec![0.8; neurons],
+        voltage_leak: vec![0.9; neurons],
+        threshold: (0..neurons).map(|k| 0.5 + 0.2 * k as f32).collect(),
+    }
+}
+
+/// An estimator and a controller (CPG offsets, or direct pulses large enough to reach the
+/// servo limits).
+fn networks(pulses: bool) -> [NetworkSpec; 2] {
+    let estimator = NetworkSpec {
+        kind: NeuronKind::Spiking,
+        input_channels: Channel::IMU.to_vec(),
+        output_channels: vec![Channel::Roll, Channel::Pitch, Channel::YawRateSlow],
+        input_scale: vec![0.002, 0.002, 0.002, 0.5, 0.5, 0.5],
+        output_scale: vec![0.0333, 0.0333, 0.05],
+        layers: vec![layer(6, 8, 1.0)],
+        readout_by_source: (0..24).map(|k| 0.05 * (k as f32 - 12.0)).collect(),
+    };
+    let inputs = vec![Channel::RefPitch, Channel::Pitch, Channel::GyroY];
+    let (outputs, output_scale, readout): (Vec<Channel>, Vec<f32>, Vec<f32>) = if pulses {
+        // ±1 spike-weight of 2.5 over 0.001 µs⁻¹: pulses from 1400 ± 2500 µs, beyond the limits.
+        let readout = (0..12).map(|k| if k % 2 == 0 { 0.5 } else { -0.4 }).collect();
+        (vec![Channel::PwmLeft, Channel::PwmRight], vec![0.001, 0.001], readout)
+    } else {
+        (vec![Channel::OffsetPitch], vec![0.1], (0..6).map(|k| 0.1 * k as f32 - 0.2).collect())
+    };
+    let controller = NetworkSpec {
+        kind: NeuronKind::Spiking,
+        input_scale: vec![0.0333, 0.0333, 0.002],
+        layers: vec![layer(inputs.len(), 6, 1.5)],
+        input_channels: inputs,
+        output_channels: outputs,
+        output_scale,
+        readout_by_source: readout,
+    };
+    [estimator, controller]
+}
+
+#[test]
+fn the_harness_flies_the_onboard_cascade_step_for_step() {
+    let config = DatasetConfig::load(&common::config("datagen.toml")).unwrap();
+    let stack = config.stack;
+    for pulses in [false, true] {
+        let buffer = ArtifactBuf::new(&build(&stack.onboard(), &networks(pulses)));
+        let artifact = buffer.parse().unwrap();
+        let cascade = || {
+            let (e, c) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
+            let estimator = NetworkEstimator::new(EventSnn::new(e, LifVecs::new(8)).unwrap(), 0.01).unwrap();
+            let controller = NetworkController::new(EventSnn::new(c, LifVecs::new(6)).unwrap()).unwrap();
+            Cascade::new(estimator, controller, artifact.onboard())
+        };
+        let mut pilot = StepPilot { before_deg: -30.0, after_deg: -10.0, step_at_s: 6.0, t_s: 0.0 };
+        let mut rng = StdRng::seed_from_u64(3);
+        let log = fly(&setup(&config, 3.25, 12.0), &mut cascade(), &mut pilot, &mut rng);
+
+        // By hand: the logged samples and references through a fresh cascade, the CPG's
+        // amplitude as logged (parked before take-off).
+        let column = |c: Column| log.get(c).unwrap();
+        let (amplitude, left, right) =
+            (column(Column::CpgAmplitude), column(Column::PwmLeft), column(Column::PwmRight));
+        let mut by_hand = cascade();
+        let mut at_limit = 0;
+        for k in 0..log.len() {
+            let value = |c: Column| column(c)[k];
+            let imu = ImuSample {
+                gyro_dps: [Column::GyroX, Column::GyroY, Column::GyroZ].map(value),
+                acc_g: [Column::AccX, Column::AccY, Column::AccZ].map(value),
+            };
+            let references = References { pitch_deg: Some(value(Column::RefPitch)), yaw_deg: None };
+            by_hand.actuator_mut().cpg_mut().retune(3.25, amplitude[k], 0.01);
+            let pulses_by_hand = by_hand.step(&imu, &references).actuation.pulses;
+            assert_eq!((pulses_by_hand.left_us, pulses_by_hand.right_us), (left[k], right[k]), "step {k}");
+            at_limit += usize::from([left[k], right[k]].iter().any(|p| *p == 500.0 || *p == 2500.0));
+        }
+        // The direct-pulse flight reaches the servo limits, so the clamp is on the compared path.
+        assert_eq!(at_limit > 0, pulses, "{at_limit} steps at a servo limit");
+    }
 }

@@ -4,11 +4,18 @@
 //! Layout (word offsets):
 //!
 //! ```text
-//! 0..2   magic "SNNINFER"            4      network count N (1 or 2: estimator, controller)
-//! 2      format version (1)          5..5+N word offset of each network section
-//! 3      length in words, checksum included            …      sections
+//! 0..2   magic "SNNINFER"            4        network count N (1 or 2: estimator, controller)
+//! 2      format version (2)          5        word offset of the onboard section
+//! 3      length in words, checksum included   6..6+N   word offset of each network section
+//! …      the onboard section, then the network sections, back to back
 //! last   FNV-1a (32-bit) of every byte before it
 //! ```
+//!
+//! The onboard section is the configuration firmware needs besides the networks
+//! ([`OnboardConfig`]: sample rate, IMU mounting, gyro-bias calibration, CPG, servo
+//! calibration and limits, failsafe limits), written by the exporter from the stack config,
+//! so that a firmware copies no constant of the training side. Which channels the
+//! controller drives is its output channels (pitch and/or yaw offsets, or both pulses).
 //!
 //! A network section: kind (1 spiking, 2 ReLU), inputs, outputs, layer count L, the input
 //! and output channel codes ([`Channel`]), then `(neurons, recurrent)` per layer, then the
@@ -17,8 +24,11 @@
 //! below — are contiguous), the recurrent weights by source (`[neurons][neurons]`) when
 //! recurrent, and for spiking layers the current leak, voltage leak and threshold (already
 //! through their sigmoid and relu); last the readout by source (`[neurons][outputs]`).
-//! Everything is checked once, at [`Artifact::parse`]; the step path indexes without checks
-//! that could fail.
+//! Everything is checked once, at [`Artifact::parse`] — channel codes decoded, sections
+//! contiguous and ending at the checksum, values finite, the onboard configuration valid —
+//! so the step path indexes without checks that could fail.
+
+use crate::onboard::{ONBOARD_WORDS, OnboardConfig};
 
 #[cfg(target_endian = "big")]
 compile_error!("artifacts are little-endian words read in place: big-endian targets are not supported");
@@ -26,13 +36,15 @@ compile_error!("artifacts are little-endian words read in place: big-endian targ
 /// Leading bytes of every artifact.
 pub const MAGIC: [u8; 8] = *b"SNNINFER";
 /// The layout version this runtime reads.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 /// Most hidden layers a network may have.
 pub const MAX_LAYERS: usize = 4;
+/// Most inputs, and most outputs, a network may have.
+pub const MAX_IO: usize = 16;
 
 /// Signals a network reads or writes, by code.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
+#[repr(u8)]
 pub enum Channel {
     GyroX = 1,
     GyroY = 2,
@@ -145,6 +157,14 @@ pub enum ArtifactError {
     Malformed(&'static str),
     /// A weight or constant is NaN or infinite.
     NonFinite,
+    /// A channel code no [`Channel`] has.
+    UnknownChannel(u32),
+    /// A value of the onboard section is out of range (its config key).
+    InvalidOnboard(&'static str),
+    /// A controller reads a channel the cascade does not produce onboard.
+    UnavailableInput(Channel),
+    /// A network's inputs or outputs are not what its place in the cascade needs.
+    Wiring(&'static str),
     /// The network's size differs from what the runtime was built for.
     SizeMismatch {
         expected: usize,
@@ -158,12 +178,24 @@ impl core::fmt::Display for ArtifactError {
             ArtifactError::Truncated => f.write_str("artifact is truncated"),
             ArtifactError::Misaligned => f.write_str("artifact is not 4-byte aligned in memory"),
             ArtifactError::BadMagic => f.write_str("not an snn-infer artifact (bad magic)"),
-            ArtifactError::UnsupportedVersion(v) => {
-                write!(f, "artifact format version {v}, this runtime reads {VERSION}")
-            }
+            ArtifactError::UnsupportedVersion(v) => write!(
+                f,
+                "artifact format version {v}, this runtime reads {VERSION}: re-export it with `snn-train export`"
+            ),
             ArtifactError::Corrupted => f.write_str("artifact checksum mismatch (corrupted)"),
             ArtifactError::Malformed(field) => write!(f, "artifact field `{field}` is out of range"),
             ArtifactError::NonFinite => f.write_str("artifact holds a NaN or infinite value"),
+            ArtifactError::UnknownChannel(code) => {
+                write!(f, "artifact names channel code {code}, which does not exist")
+            }
+            ArtifactError::InvalidOnboard(key) => write!(f, "artifact's onboard `{key}` is out of range"),
+            ArtifactError::UnavailableInput(channel) => write!(
+                f,
+                "controller input `{}` is not produced onboard (the cascade supplies the IMU, roll, pitch, yaw, \
+                 the references and the yaw error)",
+                channel.name()
+            ),
+            ArtifactError::Wiring(what) => write!(f, "network wiring: {what}"),
             ArtifactError::SizeMismatch { expected, found } => {
                 write!(f, "network has {found} hidden neurons, the runtime was built for {expected}")
             }
@@ -205,8 +237,10 @@ pub struct Layer<'a> {
 #[derive(Debug, Clone, Copy)]
 pub struct Network<'a> {
     pub kind: NeuronKind,
-    pub input_channels: &'a [u32],
-    pub output_channels: &'a [u32],
+    input_channels: [Channel; MAX_IO],
+    input_count: usize,
+    output_channels: [Channel; MAX_IO],
+    output_count: usize,
     pub input_scale: &'a [f32],
     pub output_scale: &'a [f32],
     layers: [Layer<'a>; MAX_LAYERS],
@@ -222,11 +256,21 @@ impl<'a> Network<'a> {
     }
 
     pub fn inputs(&self) -> usize {
-        self.input_channels.len()
+        self.input_count
     }
 
     pub fn outputs(&self) -> usize {
-        self.output_channels.len()
+        self.output_count
+    }
+
+    /// What it reads, in input order.
+    pub fn input_channels(&self) -> &[Channel] {
+        &self.input_channels[..self.input_count]
+    }
+
+    /// What it writes, in output order.
+    pub fn output_channels(&self) -> &[Channel] {
+        &self.output_channels[..self.output_count]
     }
 
     /// Hidden neurons over all layers.
@@ -234,20 +278,16 @@ impl<'a> Network<'a> {
         self.layers().iter().map(|l| l.neurons).sum()
     }
 
-    /// The input channels, decoded (checked at parse).
-    pub fn input_channel(&self, index: usize) -> Channel {
-        Channel::from_code(self.input_channels[index]).unwrap_or(Channel::GyroX)
-    }
-
-    /// The output channels, decoded (checked at parse).
-    pub fn output_channel(&self, index: usize) -> Channel {
-        Channel::from_code(self.output_channels[index]).unwrap_or(Channel::GyroX)
+    /// The output index of `channel`, if it writes it.
+    pub fn output_index(&self, channel: Channel) -> Option<usize> {
+        self.output_channels().iter().position(|c| *c == channel)
     }
 }
 
-/// A parsed artifact: one or two networks.
+/// A parsed artifact: the onboard configuration and one or two networks.
 #[derive(Debug, Clone, Copy)]
 pub struct Artifact<'a> {
+    onboard: OnboardConfig,
     networks: [Option<Network<'a>>; 2],
 }
 
@@ -278,15 +318,35 @@ impl<'a> Artifact<'a> {
             return Err(ArtifactError::Corrupted);
         }
         let count = word(4) as usize;
-        if !(1..=2).contains(&count) || 5 + count >= length {
+        let header = 6 + count;
+        if !(1..=2).contains(&count) || header >= length {
             return Err(ArtifactError::Malformed("network count"));
         }
+        // The sections lie back to back after the header and end at the checksum.
+        let body = &words[..length - 1];
+        if word(5) as usize != header {
+            return Err(ArtifactError::Malformed("onboard section offset"));
+        }
+        let mut at = header;
+        let onboard = OnboardConfig::from_words(take(body, &mut at, ONBOARD_WORDS, "onboard section")?)?;
         let mut networks = [None, None];
         for (n, slot) in networks.iter_mut().enumerate().take(count) {
-            let offset = word(5 + n) as usize;
-            *slot = Some(parse_network(&words[..length - 1], offset)?);
+            if word(6 + n) as usize != at {
+                return Err(ArtifactError::Malformed("network section offset (sections must be contiguous)"));
+            }
+            let network;
+            (network, at) = parse_network(body, at)?;
+            *slot = Some(network);
         }
-        Ok(Artifact { networks })
+        if at != length - 1 {
+            return Err(ArtifactError::Malformed("length (words after the last section)"));
+        }
+        Ok(Artifact { onboard, networks })
+    }
+
+    /// The onboard configuration.
+    pub fn onboard(&self) -> &OnboardConfig {
+        &self.onboard
     }
 
     /// The estimator (first network).
@@ -319,7 +379,16 @@ fn take_f32<'a>(
     if values.iter().all(|v| v.is_finite()) { Ok(values) } else { Err(ArtifactError::NonFinite) }
 }
 
-fn parse_network(words: &[u32], offset: usize) -> Result<Network<'_>, ArtifactError> {
+/// Decodes `codes` into `channels`.
+fn decode_channels(codes: &[u32], channels: &mut [Channel; MAX_IO]) -> Result<(), ArtifactError> {
+    for (slot, code) in channels.iter_mut().zip(codes) {
+        *slot = Channel::from_code(*code).ok_or(ArtifactError::UnknownChannel(*code))?;
+    }
+    Ok(())
+}
+
+/// Reads the network section at `offset`; returns it and where it ends.
+fn parse_network(words: &[u32], offset: usize) -> Result<(Network<'_>, usize), ArtifactError> {
     let mut at = offset;
     let header = take(words, &mut at, 4, "network header")?;
     let kind = match header[0] {
@@ -328,20 +397,18 @@ fn parse_network(words: &[u32], offset: usize) -> Result<Network<'_>, ArtifactEr
         _ => return Err(ArtifactError::Malformed("network kind")),
     };
     let (inputs, outputs, layer_count) = (header[1] as usize, header[2] as usize, header[3] as usize);
-    if inputs == 0 || inputs > 64 {
+    if inputs == 0 || inputs > MAX_IO {
         return Err(ArtifactError::Malformed("inputs"));
     }
-    if outputs == 0 || outputs > 64 {
+    if outputs == 0 || outputs > MAX_IO {
         return Err(ArtifactError::Malformed("outputs"));
     }
     if layer_count == 0 || layer_count > MAX_LAYERS {
         return Err(ArtifactError::Malformed("layer count"));
     }
-    let input_channels = take(words, &mut at, inputs, "input channels")?;
-    let output_channels = take(words, &mut at, outputs, "output channels")?;
-    if !input_channels.iter().chain(output_channels).all(|c| Channel::from_code(*c).is_some()) {
-        return Err(ArtifactError::Malformed("channel code"));
-    }
+    let (mut input_channels, mut output_channels) = ([Channel::GyroX; MAX_IO], [Channel::GyroX; MAX_IO]);
+    decode_channels(take(words, &mut at, inputs, "input channels")?, &mut input_channels)?;
+    decode_channels(take(words, &mut at, outputs, "output channels")?, &mut output_channels)?;
     let shapes = take(words, &mut at, 2 * layer_count, "layer sizes")?;
     let input_scale = take_f32(words, &mut at, inputs, "input scale")?;
     let output_scale = take_f32(words, &mut at, outputs, "output scale")?;
@@ -370,16 +437,19 @@ fn parse_network(words: &[u32], offset: usize) -> Result<Network<'_>, ArtifactEr
         fan_in = neurons;
     }
     let readout_by_source = take_f32(words, &mut at, fan_in * outputs, "readout")?;
-    Ok(Network {
+    let network = Network {
         kind,
         input_channels,
+        input_count: inputs,
         output_channels,
+        output_count: outputs,
         input_scale,
         output_scale,
         layers,
         layer_count,
         readout_by_source,
-    })
+    };
+    Ok((network, at))
 }
 
 /// One hidden layer of a network to write (see the module docs for the layout).
@@ -415,11 +485,10 @@ pub struct NetworkSpec {
 impl From<&Network<'_>> for NetworkSpec {
     /// The network as written, to write again (changed or not).
     fn from(network: &Network<'_>) -> Self {
-        let channels = |codes: &[u32]| codes.iter().filter_map(|c| Channel::from_code(*c)).collect();
         NetworkSpec {
             kind: network.kind,
-            input_channels: channels(network.input_channels),
-            output_channels: channels(network.output_channels),
+            input_channels: network.input_channels().to_vec(),
+            output_channels: network.output_channels().to_vec(),
             input_scale: network.input_scale.to_vec(),
             output_scale: network.output_scale.to_vec(),
             layers: network
@@ -439,11 +508,12 @@ impl From<&Network<'_>> for NetworkSpec {
     }
 }
 
-/// Writes an artifact of one or two networks (estimator first); [`Artifact::parse`] reads it.
+/// Writes an artifact of the onboard configuration and one or two networks (estimator
+/// first); [`Artifact::parse`] reads it.
 #[cfg(feature = "alloc")]
-pub fn build(networks: &[NetworkSpec]) -> alloc::vec::Vec<u8> {
+pub fn build(onboard: &OnboardConfig, networks: &[NetworkSpec]) -> alloc::vec::Vec<u8> {
     use alloc::vec::Vec;
-    let mut sections: Vec<Vec<u32>> = Vec::new();
+    let mut sections: Vec<Vec<u32>> = alloc::vec![onboard.to_words().to_vec()];
     for network in networks {
         let mut w: Vec<u32> = Vec::new();
         w.extend([network.kind as u32, network.input_channels.len() as u32, network.output_channels.len() as u32]);
@@ -470,7 +540,7 @@ pub fn build(networks: &[NetworkSpec]) -> alloc::vec::Vec<u8> {
         floats(&network.readout_by_source);
         sections.push(w);
     }
-    let header = 5 + networks.len();
+    let header = 6 + networks.len();
     let mut words: Vec<u32> = Vec::new();
     words.extend(bytemuck::cast_slice::<u8, u32>(&MAGIC).iter().copied());
     words.push(VERSION);
@@ -489,4 +559,121 @@ pub fn build(networks: &[NetworkSpec]) -> alloc::vec::Vec<u8> {
     let sum = checksum(&bytes);
     bytes.extend(sum.to_le_bytes());
     bytes
+}
+
+/// An artifact's bytes in 4-byte aligned memory, as firmware holds an aligned
+/// `include_bytes!` (a `Vec<u8>` promises no alignment): host tools parse through it.
+#[cfg(feature = "alloc")]
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ArtifactBuf {
+    words: alloc::vec::Vec<u32>,
+    len: usize,
+}
+
+#[cfg(feature = "alloc")]
+impl ArtifactBuf {
+    /// An aligned copy of exactly `bytes`.
+    pub fn new(bytes: &[u8]) -> Self {
+        let mut words = alloc::vec![0u32; bytes.len().div_ceil(4)];
+        bytemuck::cast_slice_mut::<u32, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
+        ArtifactBuf { words, len: bytes.len() }
+    }
+
+    pub fn bytes(&self) -> &[u8] {
+        &bytemuck::cast_slice::<u32, u8>(&self.words)[..self.len]
+    }
+
+    pub fn parse(&self) -> Result<Artifact<'_>, ArtifactError> {
+        Artifact::parse(self.bytes())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use alloc::string::ToString;
+    use alloc::vec;
+    use alloc::vec::Vec;
+
+    use super::*;
+    use crate::onboard::tests::airpulse;
+
+    fn spec() -> NetworkSpec {
+        NetworkSpec {
+            kind: NeuronKind::Spiking,
+            input_channels: vec![Channel::RefPitch, Channel::GyroY],
+            output_channels: vec![Channel::OffsetPitch],
+            input_scale: vec![0.5, 0.25],
+            output_scale: vec![2.0],
+            layers: vec![LayerSpec {
+                neurons: 2,
+                input_by_source: vec![1.0, 0.5, -0.25, 0.125],
+                recurrent_by_source: Some(vec![0.0, 0.8, 0.1, 0.0]),
+                current_leak: vec![0.5, 0.6],
+                voltage_leak: vec![0.7, 0.8],
+                threshold: vec![1.0, 1.5],
+            }],
+            readout_by_source: vec![1.0, 3.0],
+        }
+    }
+
+    fn words() -> Vec<u32> {
+        bytemuck::cast_slice(ArtifactBuf::new(&build(&airpulse(), &[spec(), spec()])).bytes()).to_vec()
+    }
+
+    /// `words` with its checksum recomputed (so that only the change under test is wrong).
+    fn resealed(mut words: Vec<u32>) -> ArtifactBuf {
+        let last = words.len() - 1;
+        words[last] = checksum(bytemuck::cast_slice(&words[..last]));
+        ArtifactBuf::new(bytemuck::cast_slice(&words))
+    }
+
+    #[test]
+    fn round_trip_keeps_every_value() {
+        let buffer = resealed(words());
+        let artifact = buffer.parse().unwrap();
+        assert_eq!(*artifact.onboard(), airpulse());
+        let controller = artifact.controller().unwrap();
+        assert_eq!(NetworkSpec::from(&controller), spec());
+        assert_eq!(controller.input_channels(), &[Channel::RefPitch, Channel::GyroY]);
+        assert_eq!(controller.output_index(Channel::OffsetPitch), Some(0));
+    }
+
+    #[test]
+    fn unknown_channels_and_overlapping_sections_are_refused() {
+        let good = words();
+        let first = good[6] as usize; // first network section
+        // Channel codes follow the section's 4-word header.
+        let mut unknown = good.clone();
+        unknown[first + 4] = 99;
+        assert_eq!(resealed(unknown).parse().err(), Some(ArtifactError::UnknownChannel(99)));
+        // The second network's offset pointing one word into the first.
+        let mut overlapping = good.clone();
+        overlapping[7] -= 1;
+        assert!(matches!(resealed(overlapping).parse().err(), Some(ArtifactError::Malformed(_))));
+        // The onboard section not right after the header.
+        let mut onboard = good.clone();
+        onboard[5] += 1;
+        assert!(matches!(resealed(onboard).parse().err(), Some(ArtifactError::Malformed(_))));
+        // A stray word between the last section and the checksum.
+        let mut padded = good.clone();
+        padded.insert(good.len() - 1, 0);
+        padded[3] += 1;
+        assert_eq!(
+            resealed(padded).parse().err(),
+            Some(ArtifactError::Malformed("length (words after the last section)"))
+        );
+        // A bad onboard value.
+        let mut onboard_value = good.clone();
+        onboard_value[good[5] as usize + 7] = f32::NAN.to_bits(); // CPG frequency
+        assert_eq!(resealed(onboard_value).parse().err(), Some(ArtifactError::InvalidOnboard("cpg.frequency_hz")));
+    }
+
+    #[test]
+    fn an_old_artifact_says_to_re_export() {
+        let mut old = words();
+        old[2] = 1;
+        let error = resealed(old).parse().unwrap_err();
+        assert_eq!(error, ArtifactError::UnsupportedVersion(1));
+        assert!(error.to_string().contains("re-export it with `snn-train export`"), "{error}");
+    }
 }

@@ -1,20 +1,115 @@
-//! The deployed cascade, as on the robot: per 100 Hz IMU sample, estimator → (estimated
-//! states, references, gyro) → controller → CPG offsets or direct pulses → servo pulses.
+//! The deployed cascade, as on the robot: per 100 Hz IMU sample, the input guard
+//! ([`crate::failsafe`]) → estimator → (estimated states, references, gyro) → controller →
+//! the actuator ([`crate::actuation`]: CPG offsets or direct pulses → servo pulses).
 //!
 //! Networks run through [`NetworkEstimator`] and [`NetworkController`], which implement the
-//! onboard traits (`crate::flight`) over any [`NetworkRuntime`], so the simulator's closed
-//! loop flies the same code as firmware. Non-finite IMU samples never propagate: the cascade
-//! holds the last good sample (initially at rest, level) and counts the rejects; pulses are
-//! always finite and within the servo limits.
+//! onboard traits (`crate::flight`) over any [`NetworkRuntime`]; the baseline stack
+//! implements them too. The simulator's closed loop flies this same `Cascade` (it only puts
+//! its command delay between [`Cascade::decide`] and [`Cascade::actuate`]), so simulation
+//! and firmware share every line from the IMU sample to the pulses. Pulses are always
+//! finite and within the servo limits.
+//!
+//! Which inputs a controller network may read is decided here, once, at construction
+//! ([`Source`]): a channel the cascade does not produce is refused, never fed as zero.
 
+use crate::actuation::{Actuation, Actuator};
 use crate::angle::wrap_deg;
-use crate::artifact::{ArtifactError, Channel, Network};
-use crate::cpg::{Cpg, Offsets};
-use crate::flight::{Command, Controller, Estimate, Estimator, ImuSample};
-use crate::pwm::{Pulses, ServoPair};
-use crate::runtime::{MAX_IO, NetworkRuntime};
-use crate::stack::References;
+use crate::artifact::{ArtifactError, Channel, MAX_IO, Network};
+use crate::cpg::Offsets;
+use crate::failsafe::{Admitted, Health, InputGuard};
+use crate::flight::{Command, Controller, Estimate, Estimator, ImuSample, References};
+use crate::onboard::OnboardConfig;
+use crate::pwm::Pulses;
+use crate::runtime::{NetworkRuntime, Signals};
 use crate::yaw::YawIntegrator;
+
+/// Where a network input comes from onboard.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// Gyro axis, deg/s.
+    Gyro(usize),
+    /// Accelerometer axis, g.
+    Acc(usize),
+    /// The estimator's roll, pitch or integrated yaw, deg.
+    Roll,
+    Pitch,
+    Yaw,
+    /// The references; a channel without one holds its current attitude (no error to correct).
+    RefPitch,
+    RefYaw,
+    /// `wrap(reference yaw − yaw)`.
+    YawError,
+}
+
+impl Source {
+    /// Where `channel` comes from, if the cascade produces it.
+    pub fn of(channel: Channel) -> Option<Source> {
+        Some(match channel {
+            Channel::GyroX => Source::Gyro(0),
+            Channel::GyroY => Source::Gyro(1),
+            Channel::GyroZ => Source::Gyro(2),
+            Channel::AccX => Source::Acc(0),
+            Channel::AccY => Source::Acc(1),
+            Channel::AccZ => Source::Acc(2),
+            Channel::Roll => Source::Roll,
+            Channel::Pitch => Source::Pitch,
+            Channel::Yaw => Source::Yaw,
+            Channel::RefPitch => Source::RefPitch,
+            Channel::RefYaw => Source::RefYaw,
+            Channel::YawError => Source::YawError,
+            Channel::YawRate
+            | Channel::YawRateSlow
+            | Channel::OffsetPitch
+            | Channel::OffsetYaw
+            | Channel::PwmLeft
+            | Channel::PwmRight => return None,
+        })
+    }
+
+    /// Read from the IMU alone.
+    pub fn is_imu(self) -> bool {
+        matches!(self, Source::Gyro(_) | Source::Acc(_))
+    }
+
+    /// Its value this step. The exporter's reference cascade assembles inputs with this
+    /// same function.
+    pub fn value(self, estimate: &Estimate, imu: &ImuSample, references: &References) -> f32 {
+        let [roll, pitch, yaw] = estimate.attitude_deg;
+        let ref_yaw = references.yaw_deg.unwrap_or(yaw);
+        match self {
+            Source::Gyro(axis) => imu.gyro_dps[axis],
+            Source::Acc(axis) => imu.acc_g[axis],
+            Source::Roll => roll,
+            Source::Pitch => pitch,
+            Source::Yaw => yaw,
+            Source::RefPitch => references.pitch_deg.unwrap_or(pitch),
+            Source::RefYaw => ref_yaw,
+            Source::YawError => wrap_deg(ref_yaw - yaw),
+        }
+    }
+}
+
+/// The sources of a network's inputs; fails on the first channel the cascade does not
+/// produce, or (`imu_only`) that is not an IMU channel.
+fn sources(network: &Network<'_>, imu_only: bool) -> Result<[Source; MAX_IO], ArtifactError> {
+    let mut sources = [Source::Gyro(0); MAX_IO];
+    for (slot, channel) in sources.iter_mut().zip(network.input_channels()) {
+        *slot = match Source::of(*channel) {
+            Some(source) if source.is_imu() || !imu_only => source,
+            Some(_) => return Err(ArtifactError::Wiring("estimator inputs must be IMU channels")),
+            None => return Err(ArtifactError::UnavailableInput(*channel)),
+        };
+    }
+    Ok(sources)
+}
+
+fn assemble(sources: &[Source], estimate: &Estimate, imu: &ImuSample, references: &References) -> Signals {
+    let mut input = [0.0_f32; MAX_IO];
+    for (x, source) in input.iter_mut().zip(sources) {
+        *x = source.value(estimate, imu, references);
+    }
+    input
+}
 
 /// Where each estimate comes from in the estimator's outputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,44 +121,31 @@ struct EstimatorOutputs {
 
 /// An estimator network: IMU channels in; roll, pitch and yaw rate out; yaw integrated.
 #[derive(Debug, Clone)]
-pub struct NetworkEstimator<'a, R> {
+pub struct NetworkEstimator<R> {
     runtime: R,
-    inputs: [Channel; MAX_IO],
-    input_count: usize,
+    sources: [Source; MAX_IO],
     outputs: EstimatorOutputs,
     yaw: YawIntegrator,
     yaw_rate_dps: f32,
-    network: Network<'a>,
 }
 
-impl<'a, R: NetworkRuntime> NetworkEstimator<'a, R> {
-    /// Checks that the network reads only IMU channels and writes roll, pitch and yaw rate.
-    pub fn new(network: Network<'a>, runtime: R, sample_period_s: f32) -> Result<Self, ArtifactError> {
-        let mut inputs = [Channel::GyroX; MAX_IO];
-        for (i, slot) in inputs.iter_mut().enumerate().take(network.inputs()) {
-            let channel = network.input_channel(i);
-            if !matches!(
-                channel,
-                Channel::GyroX | Channel::GyroY | Channel::GyroZ | Channel::AccX | Channel::AccY | Channel::AccZ
-            ) {
-                return Err(ArtifactError::Malformed("estimator input channel (IMU only)"));
-            }
-            *slot = channel;
-        }
-        let find = |wanted: Channel| (0..network.outputs()).find(|&o| network.output_channel(o) == wanted);
-        let yaw_rate = (0..network.outputs()).find(|&o| network.output_channel(o).is_yaw_rate());
-        let outputs = match (find(Channel::Roll), find(Channel::Pitch), yaw_rate) {
+impl<R: NetworkRuntime> NetworkEstimator<R> {
+    /// Checks that the runtime's network reads only IMU channels and writes roll, pitch and
+    /// a yaw rate.
+    pub fn new(runtime: R, sample_period_s: f32) -> Result<Self, ArtifactError> {
+        let network = runtime.network();
+        let sources = sources(network, true)?;
+        let yaw_rate = network.output_channels().iter().position(|c| c.is_yaw_rate());
+        let outputs = match (network.output_index(Channel::Roll), network.output_index(Channel::Pitch), yaw_rate) {
             (Some(roll), Some(pitch), Some(yaw_rate)) => EstimatorOutputs { roll, pitch, yaw_rate },
-            _ => return Err(ArtifactError::Malformed("estimator outputs (roll, pitch, yaw rate)")),
+            _ => return Err(ArtifactError::Wiring("estimator outputs must include roll, pitch and a yaw rate")),
         };
         Ok(NetworkEstimator {
             runtime,
-            inputs,
-            input_count: network.inputs(),
+            sources,
             outputs,
             yaw: YawIntegrator::new(0.0, sample_period_s),
             yaw_rate_dps: 0.0,
-            network,
         })
     }
 
@@ -77,291 +159,430 @@ impl<'a, R: NetworkRuntime> NetworkEstimator<'a, R> {
         self.yaw_rate_dps
     }
 
-    /// The runtime (for its activity).
+    /// The runtime (for its network and activity).
     pub fn runtime(&self) -> &R {
         &self.runtime
     }
-
-    /// The network it runs.
-    pub fn network(&self) -> &Network<'a> {
-        &self.network
-    }
 }
 
-fn imu_channel(imu: &ImuSample, channel: Channel) -> f32 {
-    match channel {
-        Channel::GyroX => imu.gyro_dps[0],
-        Channel::GyroY => imu.gyro_dps[1],
-        Channel::GyroZ => imu.gyro_dps[2],
-        Channel::AccX => imu.acc_g[0],
-        Channel::AccY => imu.acc_g[1],
-        Channel::AccZ => imu.acc_g[2],
-        _ => 0.0,
-    }
-}
-
-impl<R: NetworkRuntime> Estimator for NetworkEstimator<'_, R> {
+impl<R: NetworkRuntime> Estimator for NetworkEstimator<R> {
     fn estimate(&mut self, imu: &ImuSample) -> Estimate {
-        let mut input = [0.0_f32; MAX_IO];
-        for (x, channel) in input.iter_mut().zip(&self.inputs[..self.input_count]) {
-            *x = imu_channel(imu, *channel);
-        }
+        let inputs = self.runtime.network().inputs();
+        let input = assemble(&self.sources[..inputs], &Estimate::default(), imu, &References::default());
         let mut output = [0.0_f32; MAX_IO];
-        self.runtime.step(&input[..self.input_count], &mut output);
+        self.runtime.step(&input, &mut output);
         self.yaw_rate_dps = output[self.outputs.yaw_rate];
         let yaw = self.yaw.update(self.yaw_rate_dps);
         Estimate { attitude_deg: [output[self.outputs.roll], output[self.outputs.pitch], yaw] }
+    }
+
+    /// The network's state; the yaw keeps its heading (integration restarts from it).
+    fn reset(&mut self) {
+        self.runtime.reset();
+        self.yaw.reset(self.yaw.yaw_deg());
+        self.yaw_rate_dps = 0.0;
     }
 }
 
 /// What a controller network commands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum CommandKind {
-    /// `(pitch output, yaw output)`: CPG offsets (either may be absent).
-    Offsets(Option<usize>, Option<usize>),
-    /// `(left, right)` pulse widths.
-    Pulses(usize, usize),
+pub enum CommandKind {
+    /// CPG offsets: the outputs of the pitch and the yaw offset (either may be absent).
+    Offsets { pitch: Option<usize>, yaw: Option<usize> },
+    /// Both pulse widths: their outputs.
+    Pulses { left: usize, right: usize },
 }
 
 /// A controller network: references, estimates and IMU channels in; offsets or pulses out.
 #[derive(Debug, Clone)]
-pub struct NetworkController<'a, R> {
+pub struct NetworkController<R> {
     runtime: R,
-    inputs: [Channel; MAX_IO],
-    input_count: usize,
+    sources: [Source; MAX_IO],
     command: CommandKind,
-    network: Network<'a>,
 }
 
-impl<'a, R: NetworkRuntime> NetworkController<'a, R> {
-    /// Checks the network's outputs: pitch and/or yaw offsets, or both pulse widths.
-    pub fn new(network: Network<'a>, runtime: R) -> Result<Self, ArtifactError> {
-        let mut inputs = [Channel::GyroX; MAX_IO];
-        for (i, slot) in inputs.iter_mut().enumerate().take(network.inputs()) {
-            *slot = network.input_channel(i);
-        }
-        let find = |wanted: Channel| (0..network.outputs()).find(|&o| network.output_channel(o) == wanted);
+impl<R: NetworkRuntime> NetworkController<R> {
+    /// Checks the network's inputs (each produced by the cascade) and outputs (pitch and/or
+    /// yaw offsets, or both pulse widths).
+    pub fn new(runtime: R) -> Result<Self, ArtifactError> {
+        let network = runtime.network();
+        let sources = sources(network, false)?;
+        let find = |wanted: Channel| network.output_index(wanted);
         let command = match (
             find(Channel::OffsetPitch),
             find(Channel::OffsetYaw),
             find(Channel::PwmLeft),
             find(Channel::PwmRight),
         ) {
-            (pitch, yaw, None, None) if pitch.is_some() || yaw.is_some() => CommandKind::Offsets(pitch, yaw),
-            (None, None, Some(left), Some(right)) => CommandKind::Pulses(left, right),
-            _ => return Err(ArtifactError::Malformed("controller outputs (offsets, or both pulse widths)")),
+            (pitch, yaw, None, None) if pitch.is_some() || yaw.is_some() => CommandKind::Offsets { pitch, yaw },
+            (None, None, Some(left), Some(right)) => CommandKind::Pulses { left, right },
+            _ => return Err(ArtifactError::Wiring("controller outputs must be offsets, or both pulse widths")),
         };
-        Ok(NetworkController { runtime, inputs, input_count: network.inputs(), command, network })
+        Ok(NetworkController { runtime, sources, command })
     }
 
-    /// The runtime (for its activity).
+    /// The runtime (for its network and activity).
     pub fn runtime(&self) -> &R {
         &self.runtime
     }
 
-    /// The network it runs.
-    pub fn network(&self) -> &Network<'a> {
-        &self.network
+    /// What it drives.
+    pub fn command_kind(&self) -> CommandKind {
+        self.command
     }
 }
 
-/// A controller input channel's value: estimates, references (a channel without a
-/// reference holds its current attitude: no error to correct), or IMU. The exporter's
-/// reference cascade assembles controller inputs with this same function.
-pub fn controller_input(channel: Channel, estimate: &Estimate, imu: &ImuSample, references: &References) -> f32 {
-    let [roll, pitch, yaw] = estimate.attitude_deg;
-    let ref_yaw = references.yaw_deg.unwrap_or(yaw);
-    match channel {
-        Channel::Roll => roll,
-        Channel::Pitch => pitch,
-        Channel::Yaw => yaw,
-        Channel::RefPitch => references.pitch_deg.unwrap_or(pitch),
-        Channel::RefYaw => ref_yaw,
-        Channel::YawError => wrap_deg(ref_yaw - yaw),
-        other => imu_channel(imu, other),
-    }
-}
-
-impl<R: NetworkRuntime> Controller for NetworkController<'_, R> {
+impl<R: NetworkRuntime> Controller for NetworkController<R> {
     fn command(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Command {
-        let mut input = [0.0_f32; MAX_IO];
-        for (x, channel) in input.iter_mut().zip(&self.inputs[..self.input_count]) {
-            *x = controller_input(*channel, estimate, imu, references);
-        }
+        let inputs = self.runtime.network().inputs();
+        let input = assemble(&self.sources[..inputs], estimate, imu, references);
         let mut output = [0.0_f32; MAX_IO];
-        self.runtime.step(&input[..self.input_count], &mut output);
+        self.runtime.step(&input, &mut output);
         match self.command {
-            CommandKind::Offsets(p, y) => Command::Offsets(Offsets {
-                pitch_deg: p.map_or(0.0, |i| output[i]),
-                yaw_deg: y.map_or(0.0, |i| output[i]),
+            CommandKind::Offsets { pitch, yaw } => Command::Offsets(Offsets {
+                pitch_deg: pitch.map_or(0.0, |i| output[i]),
+                yaw_deg: yaw.map_or(0.0, |i| output[i]),
             }),
-            CommandKind::Pulses(l, r) => Command::Pulses(Pulses { left_us: output[l], right_us: output[r] }),
+            CommandKind::Pulses { left, right } => {
+                Command::Pulses(Pulses { left_us: output[left], right_us: output[right] })
+            }
         }
     }
+
+    fn reset(&mut self) {
+        self.runtime.reset();
+    }
+}
+
+/// What the cascade decided in one step, before actuation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// This step's estimate (the last one while in the failsafe).
+    pub estimate: Estimate,
+    /// `None` in the failsafe: park the wings.
+    pub command: Option<Command>,
+    /// The IMU sample was rejected and the last good one used.
+    pub held_sample: bool,
 }
 
 /// One cascade step's results.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CascadeOutput {
-    pub estimate: Estimate,
-    pub command: Command,
-    /// Within the servo limits.
-    pub pulses: Pulses,
-    /// Whether the IMU sample was rejected (non-finite) and the last good one used.
-    pub held_sample: bool,
+    pub decision: Decision,
+    pub actuation: Actuation,
 }
 
-/// Estimator → controller → CPG → servos.
+/// Input guard → estimator → controller → actuator.
 #[derive(Debug, Clone)]
 pub struct Cascade<E, C> {
     pub estimator: E,
     pub controller: C,
-    cpg: Cpg,
-    servos: ServoPair,
-    last_good: ImuSample,
-    rejected: u32,
+    actuator: Actuator,
+    guard: InputGuard,
+    last_estimate: Estimate,
 }
 
 impl<E: Estimator, C: Controller> Cascade<E, C> {
-    pub fn new(estimator: E, controller: C, cpg: Cpg, servos: ServoPair) -> Self {
-        let at_rest = ImuSample { gyro_dps: [0.0; 3], acc_g: [0.0, 0.0, 1.0] };
-        Cascade { estimator, controller, cpg, servos, last_good: at_rest, rejected: 0 }
-    }
-
-    /// One control step.
-    pub fn step(&mut self, imu: &ImuSample, references: &References) -> CascadeOutput {
-        let finite = imu.gyro_dps.iter().chain(&imu.acc_g).all(|v| v.is_finite());
-        if finite {
-            self.last_good = *imu;
-        } else {
-            self.rejected = self.rejected.saturating_add(1);
+    /// The cascade configured as `onboard` says (an artifact's, or the stack config's).
+    pub fn new(estimator: E, controller: C, onboard: &OnboardConfig) -> Self {
+        Cascade {
+            estimator,
+            controller,
+            actuator: Actuator::new(onboard.cpg(), onboard.servos),
+            guard: onboard.failsafe.init(onboard.sample_period_s()),
+            last_estimate: Estimate::default(),
         }
-        let sample = self.last_good;
-        let estimate = self.estimator.estimate(&sample);
-        let command = self.controller.command(&estimate, &sample, references);
-        let pulses = match command {
-            Command::Offsets(offsets) => {
-                let strokes = self.cpg.step(offsets);
-                self.servos.pulses(strokes)
-            }
-            Command::Pulses(pulses) => {
-                self.cpg.advance(1);
-                let clamp = |p: f32, servo: &crate::pwm::ServoConfig| {
-                    if p.is_finite() { p.clamp(servo.min_us, servo.max_us) } else { servo.center_us }
-                };
-                Pulses {
-                    left_us: clamp(pulses.left_us, &self.servos.left),
-                    right_us: clamp(pulses.right_us, &self.servos.right),
+    }
+
+    /// One control step: decide, then actuate.
+    pub fn step(&mut self, imu: &ImuSample, references: &References) -> CascadeOutput {
+        let decision = self.decide(imu, references);
+        CascadeOutput { decision, actuation: self.actuate(decision.command.as_ref()) }
+    }
+
+    /// The first half of a step: checks the inputs, then estimates and commands (or, in the
+    /// failsafe, neither).
+    pub fn decide(&mut self, imu: &ImuSample, references: &References) -> Decision {
+        match self.guard.admit(imu, references) {
+            Admitted::Failsafe => Decision { estimate: self.last_estimate, command: None, held_sample: true },
+            Admitted::Fly { imu, references, held_sample, recovered } => {
+                if recovered {
+                    self.estimator.reset();
+                    self.controller.reset();
                 }
+                let estimate = self.estimator.estimate(&imu);
+                let command = self.controller.command(&estimate, &imu, &references);
+                self.last_estimate = estimate;
+                Decision { estimate, command: Some(command), held_sample }
             }
-        };
-        CascadeOutput { estimate, command, pulses, held_sample: !finite }
+        }
     }
 
-    /// Samples rejected so far.
-    pub fn rejected_samples(&self) -> u32 {
-        self.rejected
+    /// The second half of a step: the command to the wings (`None`: parked).
+    pub fn actuate(&mut self, command: Option<&Command>) -> Actuation {
+        match command {
+            Some(command) => self.actuator.actuate(command),
+            None => self.actuator.park(),
+        }
     }
 
-    /// The oscillator.
-    pub fn cpg(&self) -> &Cpg {
-        &self.cpg
+    /// Rejected inputs and failsafe entries so far.
+    pub fn health(&self) -> Health {
+        self.guard.health()
+    }
+
+    /// CPG and servos.
+    pub fn actuator(&self) -> &Actuator {
+        &self.actuator
+    }
+
+    /// CPG and servos (to change the flapping frequency, as the simulator's pilot does).
+    pub fn actuator_mut(&mut self) -> &mut Actuator {
+        &mut self.actuator
     }
 }
 
-#[cfg(all(test, feature = "alloc"))]
+#[cfg(test)]
 mod tests {
     use alloc::vec;
+    use alloc::vec::Vec;
 
     use super::*;
-    use crate::artifact::{Artifact, LayerSpec, NetworkSpec, NeuronKind, build};
-    use crate::cpg::CpgConfig;
-    use crate::pwm::ServoConfig;
+    use crate::artifact::{ArtifactBuf, LayerSpec, NetworkSpec, NeuronKind, build};
+    use crate::onboard::tests::airpulse;
     use crate::runtime::{EventSnn, LifArrays};
 
+    /// Weights and thresholds spread over the neurons, so that they fire at different rates
+    /// and their state matters.
     fn layer(fan_in: usize, neurons: usize, weight: f32) -> LayerSpec {
+        let spread = |k: usize, j: usize| weight * (0.3 + ((k * 7 + j * 3) % 11) as f32 / 10.0);
         LayerSpec {
             neurons,
-            input_by_source: vec![weight; fan_in * neurons],
-            recurrent_by_source: Some(vec![0.05; neurons * neurons]),
+            input_by_source: (0..fan_in * neurons).map(|i| spread(i % neurons, i / neurons)).collect(),
+            recurrent_by_source: Some(
+                (0..neurons * neurons).map(|i| 0.1 * spread(i % neurons, i / neurons) - 0.05).collect(),
+            ),
             current_leak: vec![0.8; neurons],
             voltage_leak: vec![0.8; neurons],
-            threshold: vec![0.5; neurons],
+            threshold: (0..neurons).map(|k| 1.0 + 0.8 * k as f32).collect(),
         }
     }
 
-    fn artifact_words() -> alloc::vec::Vec<u32> {
-        let estimator = NetworkSpec {
+    fn estimator_spec() -> NetworkSpec {
+        NetworkSpec {
             kind: NeuronKind::Spiking,
             input_channels: Channel::IMU.to_vec(),
             output_channels: vec![Channel::Roll, Channel::Pitch, Channel::YawRate],
             input_scale: vec![0.01, 0.01, 0.01, 1.0, 1.0, 1.0],
             output_scale: vec![0.1, 0.1, 0.1],
             layers: vec![layer(6, 4, 0.3)],
-            readout_by_source: vec![0.2; 12],
-        };
-        let controller = NetworkSpec {
-            kind: NeuronKind::Spiking,
-            input_channels: vec![Channel::RefPitch, Channel::Pitch, Channel::GyroY],
-            output_channels: vec![Channel::OffsetPitch],
-            input_scale: vec![0.03, 0.03, 0.01],
-            output_scale: vec![0.1],
-            layers: vec![layer(3, 5, 0.4)],
-            readout_by_source: vec![0.3; 5],
-        };
-        build(&[estimator, controller]).chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect()
+            readout_by_source: (0..12).map(|k| 0.1 + 0.05 * k as f32).collect(),
+        }
     }
 
-    fn servos() -> ServoPair {
-        let left = ServoConfig {
-            center_us: 1400.0,
-            us_per_deg: 11.0,
-            trim_deg: 3.0,
-            stroke_step_deg: 1.0,
-            min_us: 500.0,
-            max_us: 2500.0,
-        };
-        ServoPair { left, right: ServoConfig { center_us: 1600.0, us_per_deg: -11.0, ..left } }
+    fn controller_spec(inputs: Vec<Channel>) -> NetworkSpec {
+        NetworkSpec {
+            kind: NeuronKind::Spiking,
+            input_scale: vec![0.03; inputs.len()],
+            layers: vec![layer(inputs.len(), 5, 0.4)],
+            input_channels: inputs,
+            output_channels: vec![Channel::OffsetPitch],
+            output_scale: vec![0.1],
+            readout_by_source: vec![0.3; 5],
+        }
+    }
+
+    fn artifact() -> ArtifactBuf {
+        let controller = controller_spec(vec![Channel::RefPitch, Channel::Pitch, Channel::GyroY]);
+        ArtifactBuf::new(&build(&airpulse(), &[estimator_spec(), controller]))
+    }
+
+    type TestCascade<'a> =
+        Cascade<NetworkEstimator<EventSnn<'a, LifArrays<4>>>, NetworkController<EventSnn<'a, LifArrays<5>>>>;
+
+    fn cascade(buffer: &ArtifactBuf) -> TestCascade<'_> {
+        let artifact = buffer.parse().unwrap();
+        let (e, c) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
+        let onboard = artifact.onboard();
+        let estimator = NetworkEstimator::new(EventSnn::new(e, LifArrays::new()).unwrap(), onboard.sample_period_s());
+        let controller = NetworkController::new(EventSnn::new(c, LifArrays::new()).unwrap());
+        Cascade::new(estimator.unwrap(), controller.unwrap(), onboard)
+    }
+
+    /// A flapping robot's sample at step `k`.
+    fn clean(k: usize) -> ImuSample {
+        let phase = k as f32 * 0.2;
+        ImuSample { gyro_dps: [300.0 * libm::sinf(phase), 50.0, -20.0], acc_g: [0.3, 0.0, 0.95] }
+    }
+
+    const PITCH: References = References { pitch_deg: Some(-20.0), yaw_deg: None };
+
+    fn within_limits(out: &CascadeOutput) -> bool {
+        let p = out.actuation.pulses;
+        (500.0..=2500.0).contains(&p.left_us) && (500.0..=2500.0).contains(&p.right_us)
     }
 
     #[test]
-    fn non_finite_bursts_hold_the_last_good_sample() {
-        let words = artifact_words();
-        let artifact = Artifact::parse(bytemuck::cast_slice(&words)).unwrap();
-        let (e, c) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
-        let cpg = CpgConfig { amplitude_deg: 64.4, frequency_hz: 3.25, initial_phase_rad: 0.0 }.init(0.01);
-        let estimator = NetworkEstimator::new(e, EventSnn::new(e, LifArrays::<4>::new()).unwrap(), 0.01).unwrap();
-        let controller = NetworkController::new(c, EventSnn::new(c, LifArrays::<5>::new()).unwrap()).unwrap();
-        let mut cascade = Cascade::new(estimator, controller, cpg, servos());
+    fn short_bursts_hold_the_last_good_sample() {
+        let buffer = artifact();
+        let mut cascade = cascade(&buffer);
         // A clean twin fed the last good sample in place of every bad one must agree exactly.
         let mut twin = cascade.clone();
-        let references = References { pitch_deg: Some(-20.0), yaw_deg: None };
         let mut last_good = ImuSample { gyro_dps: [0.0; 3], acc_g: [0.0, 0.0, 1.0] };
         let mut held = 0;
         for k in 0..400 {
-            let phase = k as f32 * 0.2;
-            let clean = ImuSample { gyro_dps: [300.0 * libm::sinf(phase), 50.0, -20.0], acc_g: [0.3, 0.0, 0.95] };
+            // Bursts of 5 (within the 100 ms limit) and single bad values, on every channel.
             let corrupt = match k % 50 {
                 10..=14 => Some(f32::NAN),
                 30 => Some(f32::INFINITY),
                 31 => Some(f32::NEG_INFINITY),
+                40 => Some(1e30),
                 _ => None,
             };
-            let sample = match corrupt {
-                Some(bad) => ImuSample { gyro_dps: [bad, 1.0, 2.0], acc_g: [0.0, bad, 1.0] },
-                None => clean,
+            let mut sample = clean(k);
+            if let Some(bad) = corrupt {
+                let channel = k % 6;
+                if channel < 3 { sample.gyro_dps[channel] = bad } else { sample.acc_g[channel - 3] = bad }
+            } else {
+                last_good = sample;
+            }
+            let out = cascade.step(&sample, &PITCH);
+            let reference = twin.step(&last_good, &PITCH);
+            held += usize::from(out.decision.held_sample);
+            assert_eq!(out.actuation.pulses, reference.actuation.pulses, "step {k}");
+            assert!(out.decision.estimate.attitude_deg.iter().all(|v| v.is_finite()));
+            assert!(within_limits(&out));
+        }
+        assert_eq!(held, 8 * 8);
+        let health = cascade.health();
+        assert_eq!((health.rejected_samples, health.failsafe_entries), (64, 0));
+    }
+
+    #[test]
+    fn long_outages_park_the_wings_and_recovery_resets_the_networks() {
+        let buffer = artifact();
+        let mut cascade = cascade(&buffer);
+        let mut twin = cascade.clone();
+        let parked = Pulses { left_us: 1400.0, right_us: 1600.0 };
+        let mut spiking_steps = 0;
+        for k in 0..600 {
+            // Outages of 30 steps (0.3 s, beyond the 0.1 s limit) at 100 and 350.
+            let outage = (100..130).contains(&k) || (350..380).contains(&k);
+            let sample = if outage { ImuSample { gyro_dps: [f32::NAN; 3], acc_g: [f32::NAN; 3] } } else { clean(k) };
+            let out = cascade.step(&sample, &PITCH);
+            // The twin: held for 10 steps, parked after, networks reset at the first good sample.
+            let in_failsafe = outage && (k % 250) >= 110;
+            let mut twin_command = None;
+            let expected = if in_failsafe {
+                twin.actuate(None)
+            } else {
+                if !outage && (k == 130 || k == 380) {
+                    twin.estimator.reset();
+                    twin.controller.reset();
+                }
+                let sample = if outage { clean(99 + 250 * (k / 350)) } else { clean(k) };
+                let command = twin.decide_unguarded(&sample);
+                twin_command = Some(command);
+                twin.actuate(Some(&command))
             };
-            if corrupt.is_none() {
-                last_good = clean;
+            assert_eq!(out.actuation.pulses, expected.pulses, "step {k}");
+            assert_eq!(out.decision.command.is_none(), in_failsafe, "step {k}");
+            assert_eq!(out.decision.command, twin_command, "step {k}");
+            let active = cascade.controller.runtime().activity(0);
+            spiking_steps += usize::from(active > 0 && active < 5);
+            if in_failsafe {
+                assert_eq!(out.actuation.pulses, parked);
+            }
+            assert!(within_limits(&out));
+        }
+        let health = cascade.health();
+        assert_eq!((health.rejected_samples, health.failsafe_entries, health.in_failsafe), (60, 2, false));
+        assert!(
+            spiking_steps > 300,
+            "partly active networks, whose state matters' state must matter ({spiking_steps})"
+        );
+    }
+
+    impl TestCascade<'_> {
+        /// Estimator and controller on a sample, without the guard.
+        fn decide_unguarded(&mut self, imu: &ImuSample) -> Command {
+            let estimate = self.estimator.estimate(imu);
+            self.controller.command(&estimate, imu, &PITCH)
+        }
+    }
+
+    #[test]
+    fn bad_references_never_reach_the_networks() {
+        let buffer = artifact();
+        let mut cascade = cascade(&buffer);
+        let mut twin = cascade.clone();
+        for k in 0..300 {
+            let bad = [f32::NAN, f32::INFINITY, -f32::INFINITY, 1e30, -195.0][k % 5];
+            let references =
+                if (50..150).contains(&k) { References { pitch_deg: Some(bad), yaw_deg: Some(bad) } } else { PITCH };
+            let out = cascade.step(&clean(k), &references);
+            // The last good reference stands in: the twin flies the clean reference throughout.
+            let expected = twin.step(&clean(k), &PITCH);
+            assert_eq!(out.actuation.pulses, expected.actuation.pulses, "step {k}");
+            assert!(out.decision.estimate.attitude_deg.iter().all(|v| v.is_finite()));
+        }
+        // Pitch and yaw rejected on each of the 100 steps (no yaw reference was ever good).
+        assert_eq!(cascade.health().rejected_references, 200);
+        assert_eq!(cascade.health().failsafe_entries, 0);
+    }
+
+    #[test]
+    fn random_garbage_always_gives_finite_pulses_within_limits() {
+        let buffer = artifact();
+        let mut cascade = cascade(&buffer);
+        let mut state = 12345u32;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state
+        };
+        let garbage = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1e30, -1e30, f32::MAX, 5000.0, -17.0];
+        let mut burst = 0;
+        for k in 0..3000 {
+            if burst == 0 && next() % 20 == 0 {
+                burst = 1 + next() as usize % 40;
+            }
+            let mut sample = clean(k);
+            let mut references = PITCH;
+            if burst > 0 {
+                burst -= 1;
+                let bad = garbage[next() as usize % garbage.len()];
+                match next() % 8 {
+                    channel @ 0..=2 => sample.gyro_dps[channel as usize] = bad,
+                    channel @ 3..=5 => sample.acc_g[channel as usize - 3] = bad,
+                    6 => references.pitch_deg = Some(bad),
+                    _ => references.yaw_deg = Some(bad),
+                }
             }
             let out = cascade.step(&sample, &references);
-            let reference = twin.step(&last_good, &references);
-            held += usize::from(out.held_sample);
-            assert_eq!(out.pulses, reference.pulses, "step {k}");
-            assert!(out.estimate.attitude_deg.iter().all(|v| v.is_finite()));
-            assert!((500.0..=2500.0).contains(&out.pulses.left_us) && (500.0..=2500.0).contains(&out.pulses.right_us));
+            assert!(within_limits(&out), "step {k}: {:?}", out.actuation.pulses);
+            assert!(out.decision.estimate.attitude_deg.iter().all(|v| v.is_finite()), "step {k}");
         }
-        assert_eq!(held, 8 * 7);
-        assert_eq!(cascade.rejected_samples(), 56);
+        let health = cascade.health();
+        assert!(health.failsafe_entries > 0 && health.rejected_samples > 0 && health.rejected_references > 0);
+    }
+
+    #[test]
+    fn controllers_reading_what_the_cascade_does_not_produce_are_refused() {
+        for channel in [Channel::YawRate, Channel::YawRateSlow, Channel::OffsetPitch, Channel::PwmLeft] {
+            let spec = controller_spec(vec![Channel::RefPitch, channel]);
+            let buffer = ArtifactBuf::new(&build(&airpulse(), &[estimator_spec(), spec]));
+            let c = buffer.parse().unwrap().controller().unwrap();
+            let refused = NetworkController::new(EventSnn::new(c, LifArrays::<5>::new()).unwrap()).err();
+            assert_eq!(refused, Some(ArtifactError::UnavailableInput(channel)));
+        }
+        // An estimator reading a non-IMU channel.
+        let mut spec = estimator_spec();
+        spec.input_channels[0] = Channel::Pitch;
+        let buffer = ArtifactBuf::new(&build(&airpulse(), &[spec]));
+        let e = buffer.parse().unwrap().estimator().unwrap();
+        let refused = NetworkEstimator::new(EventSnn::new(e, LifArrays::<4>::new()).unwrap(), 0.01).err();
+        assert!(matches!(refused, Some(ArtifactError::Wiring(_))));
     }
 }

@@ -6,7 +6,6 @@
 use crate::artifact::Channel;
 use crate::cpg::Offsets;
 use crate::pwm::Pulses;
-use crate::stack::References;
 
 /// One 100 Hz IMU sample in body axes, bias-corrected.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -19,6 +18,14 @@ pub struct ImuSample {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Estimate {
     pub attitude_deg: [f32; 3],
+}
+
+/// Attitude references, degrees; `None` leaves that channel uncontrolled (zero offset),
+/// as in the logs where only one channel was flown.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct References {
+    pub pitch_deg: Option<f32>,
+    pub yaw_deg: Option<f32>,
 }
 
 /// What a controller asks of the wings.
@@ -46,11 +53,16 @@ impl Command {
 /// IMU sample → attitude estimate, once per control step.
 pub trait Estimator {
     fn estimate(&mut self, imu: &ImuSample) -> Estimate;
+    /// Forgets what the past samples built up (the cascade calls it when it leaves the
+    /// failsafe: the state before the outage no longer describes the robot).
+    fn reset(&mut self);
 }
 
 /// Estimate, raw sample and references → wing command, once per control step.
 pub trait Controller {
     fn command(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Command;
+    /// Forgets its state (integrators, memory), as [`Estimator::reset`].
+    fn reset(&mut self);
 }
 
 // Borrowed estimators and controllers (e.g. trait objects) fly a `Cascade` too.
@@ -58,10 +70,16 @@ impl<T: Estimator + ?Sized> Estimator for &mut T {
     fn estimate(&mut self, imu: &ImuSample) -> Estimate {
         (**self).estimate(imu)
     }
+    fn reset(&mut self) {
+        (**self).reset();
+    }
 }
 
 impl<T: Controller + ?Sized> Controller for &mut T {
     fn command(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Command {
         (**self).command(estimate, imu, references)
+    }
+    fn reset(&mut self) {
+        (**self).reset();
     }
 }

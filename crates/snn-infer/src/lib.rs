@@ -5,23 +5,31 @@
 //!
 //! IMU (body axes) → [`mounting`] → [`madgwick`] (flight-controller frame) → Euler angles in
 //! body labels → [`rls`] (slow mean of the undulating attitude) → [`pid`] per channel →
-//! [`cpg`] stroke angles → [`pwm`] servo pulse widths. [`stack::BaselineStack`] wires them
-//! together with the onboard timing; [`gyro_bias`] estimates the start-up gyro bias that the
-//! firmware subtracts before any of it runs.
+//! [`cpg`] stroke angles → [`pwm`] servo pulse widths ([`actuation`] is the one path from a
+//! command to the pulses). [`stack::BaselineStack`] wires them together with the onboard
+//! timing; [`gyro_bias`] estimates the start-up gyro bias that the firmware subtracts before
+//! any of it runs.
+//!
+//! The learned replacement: an [`artifact`] (networks plus the [`onboard`] configuration)
+//! run by the [`runtime`]s inside the [`cascade`], behind the input checks and failsafe of
+//! [`failsafe`]; [`profile`] measures its cost.
 #![no_std]
 #![forbid(unsafe_code)]
 
 #[cfg(feature = "alloc")]
 extern crate alloc;
 
+pub mod actuation;
 pub mod angle;
 pub mod artifact;
 pub mod cascade;
 pub mod cpg;
+pub mod failsafe;
 pub mod flight;
 pub mod gyro_bias;
 pub mod madgwick;
 pub mod mounting;
+pub mod onboard;
 pub mod pid;
 pub mod profile;
 pub mod pwm;

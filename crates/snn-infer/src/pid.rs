@@ -86,6 +86,11 @@ impl Pid {
         self.command
     }
 
+    /// Back to the initial state: no integral, no previous error, zero command.
+    pub fn reset(&mut self) {
+        (self.integral, self.previous, self.command) = (0.0, None, 0.0);
+    }
+
     /// Integral state, deg·s.
     pub fn integral(&self) -> f32 {
         self.integral

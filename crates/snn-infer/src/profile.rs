@@ -2,15 +2,15 @@
 //! recorded flight. One measurement serves the firmware (SysTick on the emulated
 //! Cortex-M7) and the host benchmark (wall clock): only the [`Clock`] differs.
 //!
-//! The flight is the exporter's parity vector flattened into `f32` rows ([`flight_rows`]):
-//! per step 6 IMU values, 2 references (NaN when absent), the controller inputs the trained
-//! cascade assembled, and the controller outputs the trained model computed.
+//! The flight is the exporter's parity vector as `f32` rows (the `.flight` file that
+//! `snn-train export` writes beside the artifact, little-endian): per step 6 IMU values,
+//! 2 references (NaN when absent), the controller inputs the trained cascade assembled, and
+//! the controller outputs the trained model computed.
 
-use crate::artifact::{MAX_LAYERS, Network};
+use crate::artifact::{MAX_IO, MAX_LAYERS, Network};
 use crate::cascade::{Cascade, NetworkController, NetworkEstimator};
-use crate::flight::ImuSample;
-use crate::runtime::{MAX_IO, NetworkRuntime};
-use crate::stack::References;
+use crate::flight::{ImuSample, References};
+use crate::runtime::NetworkRuntime;
 
 /// Largest difference from the trained model's outputs an exported network may show, in
 /// scaled units (the exporter's parity check and the firmware's on-target check).
@@ -22,7 +22,7 @@ pub trait Clock {
 }
 
 /// IMU columns and references lead every row.
-const LEADING: usize = 8;
+pub const LEADING: usize = 8;
 
 /// A flattened parity flight, checked once.
 #[derive(Debug, Clone, Copy)]
@@ -110,8 +110,8 @@ impl Activity {
         Activity { counts: [0; MAX_LAYERS], steps: 0 }
     }
 
-    fn record<R: NetworkRuntime>(&mut self, runtime: &R, network: &Network<'_>) {
-        for (count, layer) in self.counts.iter_mut().zip(0..network.layers().len()) {
+    fn record<R: NetworkRuntime>(&mut self, runtime: &R) {
+        for (count, layer) in self.counts.iter_mut().zip(0..runtime.network().layers().len()) {
             *count += runtime.activity(layer) as u64;
         }
         self.steps += 1;
@@ -145,11 +145,10 @@ pub struct CascadeProfile {
 /// Flies the whole cascade (estimator, controller, CPG, servos) over `flight` from its
 /// current state, timing each step.
 pub fn profile_cascade<E: NetworkRuntime, C: NetworkRuntime, K: Clock>(
-    cascade: &mut Cascade<NetworkEstimator<'_, E>, NetworkController<'_, C>>,
+    cascade: &mut Cascade<NetworkEstimator<E>, NetworkController<C>>,
     flight: &Flight<'_>,
     clock: &mut K,
 ) -> CascadeProfile {
-    let (estimator, controller) = (*cascade.estimator.network(), *cascade.controller.network());
     let (mut estimator_activity, mut controller_activity) = (Activity::new(), Activity::new());
     let (mut ticks, mut worst) = (0u64, 0.0_f32);
     for step in 0..flight.steps() {
@@ -157,17 +156,19 @@ pub fn profile_cascade<E: NetworkRuntime, C: NetworkRuntime, K: Clock>(
         let start = clock.now();
         let output = cascade.step(&imu, &references);
         ticks += clock.now().wrapping_sub(start);
-        estimator_activity.record(cascade.estimator.runtime(), &estimator);
-        controller_activity.record(cascade.controller.runtime(), &controller);
+        estimator_activity.record(cascade.estimator.runtime());
+        controller_activity.record(cascade.controller.runtime());
+        let controller = cascade.controller.runtime().network();
         for (o, expected) in flight.expected(step).iter().enumerate().take(controller.outputs()) {
-            let value = output.command.output(controller.output_channel(o)).unwrap_or(f32::NAN);
+            let channel = controller.output_channels()[o];
+            let value = output.decision.command.and_then(|c| c.output(channel)).unwrap_or(f32::NAN);
             worst = worst.max(((value - expected) * controller.output_scale[o]).abs());
         }
     }
     CascadeProfile {
         ticks_per_step: ticks / flight.steps().max(1) as u64,
-        estimator: estimator_activity.rates(&estimator),
-        controller: controller_activity.rates(&controller),
+        estimator: estimator_activity.rates(cascade.estimator.runtime().network()),
+        controller: controller_activity.rates(cascade.controller.runtime().network()),
         max_error_scaled: worst,
     }
 }
@@ -182,11 +183,10 @@ pub struct NetworkProfile {
     pub input_gain: f32,
 }
 
-/// Runs `runtime` (for `network`) from reset over the first `steps` steps of `feed`, the
-/// inputs multiplied by `input_gain`.
+/// Runs `runtime` from reset over the first `steps` steps of `feed`, the inputs multiplied
+/// by `input_gain`.
 pub fn profile_network<R: NetworkRuntime, K: Clock>(
     runtime: &mut R,
-    network: &Network<'_>,
     flight: &Flight<'_>,
     feed: Feed,
     input_gain: f32,
@@ -203,27 +203,31 @@ pub fn profile_network<R: NetworkRuntime, K: Clock>(
             *x = v * input_gain;
         }
         let start = clock.now();
-        runtime.step(&input[..recorded.len()], &mut output[..network.outputs()]);
+        runtime.step(&input, &mut output);
         ticks += clock.now().wrapping_sub(start);
-        activity.record(runtime, network);
+        activity.record(runtime);
     }
     NetworkProfile {
         ticks_per_step: ticks / activity.steps.max(1),
-        rate_per_mille: activity.overall(network),
+        rate_per_mille: activity.overall(runtime.network()),
         input_gain,
     }
 }
 
-/// A spiking network's artifact rewritten with every threshold multiplied by `factor` —
-/// for spike trains, the same as dividing all its weights by `factor`, since with a hard
-/// reset to zero the voltage is linear in the weights.
+/// A spiking network's artifact (with `onboard`) rewritten with every threshold multiplied
+/// by `factor` — for spike trains, the same as dividing all its weights by `factor`, since
+/// with a hard reset to zero the voltage is linear in the weights.
 #[cfg(feature = "alloc")]
-pub fn with_threshold_factor(network: &Network<'_>, factor: f32) -> alloc::vec::Vec<u8> {
+pub fn with_threshold_factor(
+    network: &Network<'_>,
+    onboard: &crate::onboard::OnboardConfig,
+    factor: f32,
+) -> alloc::vec::Vec<u8> {
     let mut spec = crate::artifact::NetworkSpec::from(network);
     for layer in &mut spec.layers {
         layer.threshold.iter_mut().for_each(|t| *t *= factor);
     }
-    crate::artifact::build(&[spec])
+    crate::artifact::build(onboard, &[spec])
 }
 
 /// The threshold factor (bisected in log space over `1/64..=64`) that brings the mean spike
@@ -232,12 +236,13 @@ pub fn with_threshold_factor(network: &Network<'_>, factor: f32) -> alloc::vec::
 #[cfg(feature = "alloc")]
 pub fn threshold_factor_for_rate(
     network: &Network<'_>,
+    onboard: &crate::onboard::OnboardConfig,
     flight: &Flight<'_>,
     feed: Feed,
     target_per_mille: u32,
     steps: usize,
 ) -> Result<(f32, alloc::vec::Vec<u8>), crate::artifact::ArtifactError> {
-    use crate::artifact::Artifact;
+    use crate::artifact::ArtifactBuf;
     use crate::runtime::{EventSnn, LifVecs};
     struct Untimed;
     impl Clock for Untimed {
@@ -246,13 +251,12 @@ pub fn threshold_factor_for_rate(
         }
     }
     let rate = |factor: f32| -> Result<(u32, alloc::vec::Vec<u8>), crate::artifact::ArtifactError> {
-        let bytes = with_threshold_factor(network, factor);
-        let words: alloc::vec::Vec<u32> =
-            bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap_or([0; 4]))).collect();
-        let artifact = Artifact::parse(bytemuck::cast_slice(&words))?;
+        let bytes = with_threshold_factor(network, onboard, factor);
+        let buffer = ArtifactBuf::new(&bytes);
+        let artifact = buffer.parse()?;
         let scaled = artifact.estimator().ok_or(crate::artifact::ArtifactError::Malformed("network"))?;
         let mut runtime = EventSnn::new(scaled, LifVecs::new(scaled.hidden_neurons()))?;
-        let profile = profile_network(&mut runtime, &scaled, flight, feed, 1.0, steps, &mut Untimed);
+        let profile = profile_network(&mut runtime, flight, feed, 1.0, steps, &mut Untimed);
         Ok((profile.rate_per_mille, bytes))
     };
     // A higher threshold, fewer spikes.
@@ -269,86 +273,14 @@ pub fn threshold_factor_for_rate(
     Ok((factor, rate(factor)?.1))
 }
 
-/// Why a parity CSV could not be flattened.
-#[cfg(feature = "alloc")]
-#[derive(Debug, Clone, PartialEq)]
-pub enum ParityCsvError {
-    /// A column the flight needs is absent from the header.
-    MissingColumn(alloc::string::String),
-    /// The header's controller columns disagree with the artifact.
-    ControllerColumns { kind: &'static str, expected: usize, found: usize },
-    /// A cell that is not a number (1-based line).
-    Cell { line: usize, column: alloc::string::String },
-}
-
-#[cfg(feature = "alloc")]
-impl core::fmt::Display for ParityCsvError {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        match self {
-            ParityCsvError::MissingColumn(c) => write!(f, "no column `{c}` in the header"),
-            ParityCsvError::ControllerColumns { kind, expected, found } => {
-                write!(f, "{found} `ctrl_{kind}_*` columns, the artifact's controller has {expected}")
-            }
-            ParityCsvError::Cell { line, column } => write!(f, "line {line}, column `{column}`: not a number"),
-        }
-    }
-}
-
-/// Flattens the first `steps` rows of an exported parity CSV (`snn-train export`) into
-/// [`Flight`] rows for a controller with these many inputs and outputs.
-#[cfg(feature = "alloc")]
-pub fn flight_rows(
-    csv: &str,
-    controller_inputs: usize,
-    controller_outputs: usize,
-    steps: usize,
-) -> Result<alloc::vec::Vec<f32>, ParityCsvError> {
-    use alloc::string::ToString;
-    use alloc::vec::Vec;
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let column = |name: &str| {
-        header.iter().position(|h| *h == name).ok_or_else(|| ParityCsvError::MissingColumn(name.to_string()))
-    };
-    let mut columns = Vec::new();
-    for imu in ["gyro_x_dps", "gyro_y_dps", "gyro_z_dps", "acc_x_g", "acc_y_g", "acc_z_g"] {
-        columns.push(column(&alloc::format!("est_in_{imu}"))?);
-    }
-    columns.push(column("ref_pitch_deg")?);
-    columns.push(column("ref_yaw_deg")?);
-    for (kind, expected) in [("in", controller_inputs), ("out", controller_outputs)] {
-        let prefix = alloc::format!("ctrl_{kind}_");
-        let found: Vec<usize> = (0..header.len()).filter(|&i| header[i].starts_with(&prefix)).collect();
-        if found.len() != expected {
-            return Err(ParityCsvError::ControllerColumns { kind, expected, found: found.len() });
-        }
-        columns.extend(found);
-    }
-    let mut rows = Vec::with_capacity(steps * columns.len());
-    for (index, line) in lines.take(steps).enumerate() {
-        let cells: Vec<&str> = line.split(',').collect();
-        for &c in &columns {
-            // An empty cell is an absent reference.
-            let number = |cell: &&str| if cell.is_empty() { Some(f32::NAN) } else { cell.parse::<f32>().ok() };
-            let value = cells
-                .get(c)
-                .and_then(number)
-                .ok_or_else(|| ParityCsvError::Cell { line: index + 2, column: header[c].to_string() })?;
-            rows.push(value);
-        }
-    }
-    Ok(rows)
-}
-
-#[cfg(all(test, feature = "alloc"))]
+#[cfg(test)]
 mod tests {
-    use alloc::string::String;
     use alloc::vec;
     use alloc::vec::Vec;
-    use core::fmt::Write;
 
     use super::*;
-    use crate::artifact::{Artifact, Channel, LayerSpec, NetworkSpec, NeuronKind, build};
+    use crate::artifact::{ArtifactBuf, Channel, LayerSpec, NetworkSpec, NeuronKind, build};
+    use crate::onboard::tests::airpulse;
     use crate::runtime::{DenseSnn, EventSnn, LifVecs};
 
     /// One tick per reading: every timed step costs exactly one tick.
@@ -361,7 +293,7 @@ mod tests {
         }
     }
 
-    fn network_words() -> Vec<u32> {
+    fn network_artifact() -> ArtifactBuf {
         // Input weights spread over a range, so the spike rate rises with the input gain.
         let neurons = 20;
         let input_by_source = (0..6 * neurons).map(|i| 0.02 + 0.01 * (i % neurons) as f32).collect();
@@ -381,24 +313,14 @@ mod tests {
             }],
             readout_by_source: vec![0.1; 3 * neurons],
         };
-        build(&[spec]).chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect()
-    }
-
-    fn parity_csv(steps: usize) -> String {
-        let mut csv = String::from(
-            "step,ref_pitch_deg,ref_yaw_deg,est_in_gyro_x_dps,est_in_gyro_y_dps,est_in_gyro_z_dps,\
-             est_in_acc_x_g,est_in_acc_y_g,est_in_acc_z_g,est_out_roll_deg,ctrl_in_ref_pitch_deg,ctrl_out_offset_pitch_deg\n",
-        );
-        for k in 0..steps {
-            let x = k as f32;
-            writeln!(csv, "{k},-20,,{x},1,2,0.5,0,1,9,-20,{}", 0.25 * x).unwrap();
-        }
-        csv
+        ArtifactBuf::new(&build(&airpulse(), &[spec]))
     }
 
     #[test]
-    fn parity_csv_flattens_into_rows_of_the_documented_layout() {
-        let rows = flight_rows(&parity_csv(5), 1, 1, 3).unwrap();
+    fn flight_rows_follow_the_documented_layout() {
+        // Per step: 6 IMU values, 2 references, 1 controller input, 1 controller output.
+        let rows: Vec<f32> =
+            (0..3).flat_map(|k| [k as f32, 1.0, 2.0, 0.5, 0.0, 1.0, -20.0, f32::NAN, -20.0, 0.25 * k as f32]).collect();
         let flight = Flight::new(&rows, 1, 1).unwrap();
         assert_eq!(flight.steps(), 3);
         assert_eq!(flight.imu(2), ImuSample { gyro_dps: [2.0, 1.0, 2.0], acc_g: [0.5, 0.0, 1.0] });
@@ -410,22 +332,9 @@ mod tests {
     }
 
     #[test]
-    fn parity_csv_errors_name_the_column_and_line() {
-        assert_eq!(
-            flight_rows(&parity_csv(2), 2, 1, 2),
-            Err(ParityCsvError::ControllerColumns { kind: "in", expected: 2, found: 1 })
-        );
-        let no_reference = parity_csv(2).replacen("ref_yaw_deg", "yaw", 1);
-        assert_eq!(flight_rows(&no_reference, 1, 1, 2), Err(ParityCsvError::MissingColumn("ref_yaw_deg".into())));
-        let bad_cell = parity_csv(3).replacen("1,-20,,1,", "1,-20,,one,", 1);
-        let error = flight_rows(&bad_cell, 1, 1, 3).unwrap_err();
-        assert_eq!(error, ParityCsvError::Cell { line: 3, column: "est_in_gyro_x_dps".into() });
-    }
-
-    #[test]
     fn network_profile_counts_ticks_and_spikes_and_threshold_factors_reach_the_target_rate() {
-        let words = network_words();
-        let network = Artifact::parse(bytemuck::cast_slice(&words)).unwrap().estimator().unwrap();
+        let buffer = network_artifact();
+        let network = buffer.parse().unwrap().estimator().unwrap();
         let rows: Vec<f32> = (0..400)
             .flat_map(|k| {
                 let s = libm::sinf(k as f32 * 0.3);
@@ -434,19 +343,20 @@ mod tests {
             .collect();
         let flight = Flight::new(&rows, 1, 1).unwrap();
         let mut event = EventSnn::new(network, LifVecs::new(20)).unwrap();
-        let silent = profile_network(&mut event, &network, &flight, Feed::Estimator, 0.0, 300, &mut Counter(0));
+        let silent = profile_network(&mut event, &flight, Feed::Estimator, 0.0, 300, &mut Counter(0));
         assert_eq!((silent.ticks_per_step, silent.rate_per_mille), (1, 0));
         for target in [50, 100, 200] {
-            let (factor, bytes) = threshold_factor_for_rate(&network, &flight, Feed::Estimator, target, 300).unwrap();
-            let words: Vec<u32> = bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect();
-            let scaled = Artifact::parse(bytemuck::cast_slice(&words)).unwrap().estimator().unwrap();
+            let (factor, bytes) =
+                threshold_factor_for_rate(&network, &airpulse(), &flight, Feed::Estimator, target, 300).unwrap();
+            let scaled_buffer = ArtifactBuf::new(&bytes);
+            let scaled = scaled_buffer.parse().unwrap().estimator().unwrap();
             assert_eq!(scaled.layers()[0].threshold[3], network.layers()[0].threshold[3] * factor);
             let mut event = EventSnn::new(scaled, LifVecs::new(20)).unwrap();
             let mut dense = DenseSnn::new(scaled, LifVecs::new(20)).unwrap();
-            let found = profile_network(&mut event, &scaled, &flight, Feed::Estimator, 1.0, 300, &mut Counter(0));
+            let found = profile_network(&mut event, &flight, Feed::Estimator, 1.0, 300, &mut Counter(0));
             assert!(found.rate_per_mille.abs_diff(target) <= 10, "target {target}‰: {found:?} at {factor}");
             // The dense runtime fires the same spikes.
-            let twin = profile_network(&mut dense, &scaled, &flight, Feed::Estimator, 1.0, 300, &mut Counter(0));
+            let twin = profile_network(&mut dense, &flight, Feed::Estimator, 1.0, 300, &mut Counter(0));
             assert_eq!(twin.rate_per_mille, found.rate_per_mille);
         }
     }

@@ -30,7 +30,7 @@ impl ServoConfig {
     /// stroke also parks the servo rather than driving it to a limit.
     pub fn pulse_us(&self, stroke_deg: Option<f32>) -> f32 {
         let Some(stroke_deg) = stroke_deg.filter(|s| s.is_finite()) else {
-            return self.center_us.clamp(self.min_us, self.max_us);
+            return self.limit_pulse_us(self.center_us);
         };
         let angle = stroke_deg + self.trim_deg;
         let steps = if self.stroke_step_deg > 0.0 {
@@ -38,11 +38,18 @@ impl ServoConfig {
         } else {
             angle
         };
-        (self.center_us + self.us_per_deg * steps).clamp(self.min_us, self.max_us)
+        self.limit_pulse_us(self.center_us + self.us_per_deg * steps)
     }
 }
 
 impl ServoConfig {
+    /// A commanded pulse within the servo's limits; a non-finite one parks the servo at its
+    /// centre.
+    pub fn limit_pulse_us(&self, pulse_us: f32) -> f32 {
+        let pulse_us = if pulse_us.is_finite() { pulse_us } else { self.center_us };
+        pulse_us.clamp(self.min_us, self.max_us)
+    }
+
     /// The stroke angle a pulse commands (inverse of [`ServoConfig::pulse_us`] up to the
     /// stroke step), deg.
     pub fn stroke_deg(&self, pulse_us: f32) -> f32 {

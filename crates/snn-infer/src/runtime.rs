@@ -4,29 +4,35 @@
 //! storage whose size — hidden neurons over all layers — is checked against the artifact
 //! once, at construction: fixed arrays ([`LifArrays`], [`AnnArrays`], sized by a const
 //! generic) onboard, vectors on the host (`alloc` feature). Inputs and outputs are
-//! physical: the runtime applies `c_x` and divides by `c_y`.
+//! physical: the runtime applies `c_x` and divides by `c_y`. They travel in fixed
+//! [`MAX_IO`]-long arrays (the network reads its first `inputs()` and writes its first
+//! `outputs()`), so that no call can hand a runtime fewer values than its network has.
 //!
 //! Both SNN runtimes add the same weights in the same order (sources ascending): the dense
 //! one multiplies every source by its 0/1 spike, the event-driven one adds only the rows of
 //! the sources that spiked, so they compute the same values (a skipped row contributes an
 //! exact zero). Real-valued inputs (the network's own input) are projected densely by both.
 
+use crate::artifact::MAX_IO;
 use crate::artifact::{ArtifactError, Layer, MAX_LAYERS, Network, NeuronKind};
 
-/// Inputs and outputs a network may have (the artifact parser enforces it).
-pub const MAX_IO: usize = 64;
+/// Signals in or out of a network: its own in the first `inputs()` / `outputs()` entries.
+pub type Signals = [f32; MAX_IO];
 
 /// What every runtime does.
 pub trait NetworkRuntime {
-    /// One step: physical `input` (as many as the network has) → physical `output`.
-    fn step(&mut self, input: &[f32], output: &mut [f32]);
+    /// One step: physical inputs → physical outputs (entries past the network's outputs are
+    /// left as they were).
+    fn step(&mut self, input: &Signals, output: &mut Signals);
+    /// The network it runs.
+    fn network(&self) -> &Network<'_>;
     /// Back to the initial (all-zero) state.
     fn reset(&mut self);
     /// Spikes (or, for ReLU layers, active units) of each hidden layer at the last step.
     fn activity(&self, layer: usize) -> usize;
 }
 
-fn scale_input<'b>(network: &Network<'_>, input: &[f32], scaled: &'b mut [f32; MAX_IO]) -> &'b [f32] {
+fn scale_input<'b>(network: &Network<'_>, input: &Signals, scaled: &'b mut Signals) -> &'b [f32] {
     let n = network.inputs();
     for ((s, x), c) in scaled[..n].iter_mut().zip(input).zip(network.input_scale) {
         *s = x * c;
@@ -254,8 +260,8 @@ fn spiking_step<const EVENT: bool, S: LifStorage>(
     network: &Network<'_>,
     storage: &mut S,
     active_len: &mut [usize; MAX_LAYERS],
-    input: &[f32],
-    output: &mut [f32],
+    input: &Signals,
+    output: &mut Signals,
 ) {
     let mut scaled = [0.0_f32; MAX_IO];
     let x = scale_input(network, input, &mut scaled);
@@ -336,8 +342,12 @@ macro_rules! spiking_runtime {
         }
 
         impl<S: LifStorage> NetworkRuntime for $name<'_, S> {
-            fn step(&mut self, input: &[f32], output: &mut [f32]) {
+            fn step(&mut self, input: &Signals, output: &mut Signals) {
                 spiking_step::<$event, S>(&self.network, &mut self.storage, &mut self.active_len, input, output);
+            }
+
+            fn network(&self) -> &Network<'_> {
+                &self.network
             }
 
             fn reset(&mut self) {
@@ -453,7 +463,11 @@ impl<'a, S: AnnStorage> DenseAnn<'a, S> {
 }
 
 impl<S: AnnStorage> NetworkRuntime for DenseAnn<'_, S> {
-    fn step(&mut self, input: &[f32], output: &mut [f32]) {
+    fn network(&self) -> &Network<'_> {
+        &self.network
+    }
+
+    fn step(&mut self, input: &Signals, output: &mut Signals) {
         let network = &self.network;
         let mut scaled = [0.0_f32; MAX_IO];
         let x = scale_input(network, input, &mut scaled);
@@ -502,13 +516,14 @@ impl<S: AnnStorage> NetworkRuntime for DenseAnn<'_, S> {
     }
 }
 
-#[cfg(all(test, feature = "alloc"))]
+#[cfg(test)]
 mod tests {
     use alloc::vec;
     use alloc::vec::Vec;
 
     use super::*;
-    use crate::artifact::{Artifact, ArtifactError, Channel, LayerSpec, NetworkSpec, build};
+    use crate::artifact::{Artifact, ArtifactBuf, ArtifactError, Channel, LayerSpec, NetworkSpec, build};
+    use crate::onboard::tests::airpulse;
 
     /// One input → 2 recurrent LIF neurons → 1 output, every constant by hand.
     fn tiny(kind: NeuronKind) -> NetworkSpec {
@@ -534,19 +549,21 @@ mod tests {
         }
     }
 
-    fn aligned(bytes: &[u8]) -> Vec<u32> {
-        bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect()
+    fn artifact(spec: NetworkSpec) -> ArtifactBuf {
+        ArtifactBuf::new(&build(&airpulse(), &[spec]))
     }
 
-    fn as_bytes(words: &[u32]) -> &[u8] {
-        bytemuck::cast_slice(words)
+    /// `values` in the first entries of a signal array.
+    fn signals(values: &[f32]) -> Signals {
+        let mut signals = [0.0; MAX_IO];
+        signals[..values.len()].copy_from_slice(values);
+        signals
     }
 
     #[test]
     fn lif_runtimes_hand_computed() {
-        let words = aligned(&build(&[tiny(NeuronKind::Spiking)]));
-        let artifact = Artifact::parse(as_bytes(&words)).unwrap();
-        let network = artifact.estimator().unwrap();
+        let buffer = artifact(tiny(NeuronKind::Spiking));
+        let network = buffer.parse().unwrap().estimator().unwrap();
         let mut dense = DenseSnn::new(network, LifArrays::<2>::new()).unwrap();
         let mut event = EventSnn::new(network, LifArrays::<2>::new()).unwrap();
         // Input 1.2 → scaled 0.6 each step. Neuron 0: i = 0.6, 0.9, 1.05; v = 0.6, 1.2 → spike,
@@ -554,38 +571,39 @@ mod tests {
         // = 1.325; v = 0.3, 0.6, 1.625 → spike at step 2. Output (1·s0 + 3·s1) / 2.
         let expected = [0.0, 0.5, 2.0];
         for want in expected {
-            let (mut a, mut b) = ([0.0_f32], [0.0_f32]);
-            dense.step(&[1.2], &mut a);
-            event.step(&[1.2], &mut b);
+            let (mut a, mut b) = ([0.0_f32; MAX_IO], [0.0_f32; MAX_IO]);
+            dense.step(&signals(&[1.2]), &mut a);
+            event.step(&signals(&[1.2]), &mut b);
             assert_eq!(a, b);
             assert!((a[0] - want).abs() < 1e-6, "{} vs {want}", a[0]);
         }
         assert_eq!((event.activity(0), dense.activity(0)), (2, 2));
         dense.reset();
-        let mut y = [9.0_f32];
-        dense.step(&[1.2], &mut y);
-        assert_eq!(y, [0.0]);
+        let mut y = [9.0_f32; MAX_IO];
+        dense.step(&signals(&[1.2]), &mut y);
+        assert_eq!(y[..2], [0.0, 9.0], "its one output written, the rest left");
     }
 
     #[test]
     fn ann_runtime_hand_computed() {
-        let words = aligned(&build(&[tiny(NeuronKind::Relu)]));
-        let network = Artifact::parse(as_bytes(&words)).unwrap().estimator().unwrap();
+        let buffer = artifact(tiny(NeuronKind::Relu));
+        let network = buffer.parse().unwrap().estimator().unwrap();
         let mut ann = DenseAnn::new(network, AnnArrays::<2>::new()).unwrap();
         // Step 1: h = relu([0.6, 0.3]); y = (0.6 + 0.9) / 2 = 0.75.
         // Step 2: h = [0.6, 0.3 + 0.8·0.6 = 0.78]; y = (0.6 + 2.34) / 2 = 1.47.
-        let mut y = [0.0_f32];
-        ann.step(&[1.2], &mut y);
+        let mut y = [0.0_f32; MAX_IO];
+        ann.step(&signals(&[1.2]), &mut y);
         assert!((y[0] - 0.75).abs() < 1e-6);
-        ann.step(&[1.2], &mut y);
+        ann.step(&signals(&[1.2]), &mut y);
         assert!((y[0] - 1.47).abs() < 1e-5, "{}", y[0]);
     }
 
     #[test]
     fn bad_artifacts_are_refused_at_construction() {
-        let bytes = build(&[tiny(NeuronKind::Spiking)]);
-        let words = aligned(&bytes);
-        let good = as_bytes(&words);
+        let buffer = artifact(tiny(NeuronKind::Spiking));
+        let words: Vec<u32> = bytemuck::cast_slice(buffer.bytes()).to_vec();
+        let as_bytes = |words: &[u32]| ArtifactBuf::new(bytemuck::cast_slice(words));
+        let good = buffer.bytes();
         // Sizes that disagree with the runtime.
         let network = Artifact::parse(good).unwrap().estimator().unwrap();
         assert_eq!(
@@ -596,7 +614,7 @@ mod tests {
         // Corrupted: any flipped bit.
         let mut corrupted = words.clone();
         corrupted[12] ^= 0x10;
-        assert_eq!(Artifact::parse(as_bytes(&corrupted)).err(), Some(ArtifactError::Corrupted));
+        assert_eq!(as_bytes(&corrupted).parse().err(), Some(ArtifactError::Corrupted));
         // Truncated.
         assert_eq!(Artifact::parse(&good[..good.len() - 4]).err(), Some(ArtifactError::Truncated));
         assert_eq!(Artifact::parse(&good[..16]).err(), Some(ArtifactError::Truncated));
@@ -608,15 +626,14 @@ mod tests {
         // Another version, another magic.
         let mut version = words.clone();
         version[2] = 99;
-        assert_eq!(Artifact::parse(as_bytes(&version)).err(), Some(ArtifactError::UnsupportedVersion(99)));
+        assert_eq!(as_bytes(&version).parse().err(), Some(ArtifactError::UnsupportedVersion(99)));
         let mut magic = words.clone();
         magic[0] = 0;
-        assert_eq!(Artifact::parse(as_bytes(&magic)).err(), Some(ArtifactError::BadMagic));
+        assert_eq!(as_bytes(&magic).parse().err(), Some(ArtifactError::BadMagic));
         // A non-finite weight, with a valid checksum.
         let mut spec = tiny(NeuronKind::Spiking);
         spec.layers[0].input_by_source[1] = f32::NAN;
-        let words = aligned(&build(&[spec]));
-        assert_eq!(Artifact::parse(as_bytes(&words)).err(), Some(ArtifactError::NonFinite));
+        assert_eq!(artifact(spec).parse().err(), Some(ArtifactError::NonFinite));
     }
 
     /// A pseudo-random two-layer spiking network (the second layer recurrent).
@@ -655,8 +672,8 @@ mod tests {
     #[test]
     fn dense_and_event_driven_agree_exactly() {
         for seed in [1, 7, 99] {
-            let words = aligned(&build(&[random_network(seed)]));
-            let network = Artifact::parse(as_bytes(&words)).unwrap().estimator().unwrap();
+            let buffer = artifact(random_network(seed));
+            let network = buffer.parse().unwrap().estimator().unwrap();
             let (mut dense, mut event) = (
                 DenseSnn::new(network, LifVecs::new(21)).unwrap(),
                 EventSnn::new(network, LifArrays::<21>::new()).unwrap(),
@@ -664,8 +681,8 @@ mod tests {
             let mut spikes = 0;
             for t in 0..500 {
                 let phase = t as f32 * 0.1;
-                let input = [libm::sinf(phase) * 1.5 + 0.5, libm::cosf(phase * 0.7), 0.3];
-                let (mut a, mut b) = ([0.0_f32; 2], [0.0_f32; 2]);
+                let input = signals(&[libm::sinf(phase) * 1.5 + 0.5, libm::cosf(phase * 0.7), 0.3]);
+                let (mut a, mut b) = ([0.0_f32; MAX_IO], [0.0_f32; MAX_IO]);
                 dense.step(&input, &mut a);
                 event.step(&input, &mut b);
                 assert_eq!(a, b, "seed {seed} step {t}");

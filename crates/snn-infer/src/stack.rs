@@ -8,10 +8,14 @@
 //! Each block is public so that a replay can feed any of them the onboard values of a log
 //! and check it alone.
 
+use crate::actuation::Actuator;
 use crate::cpg::{Cpg, CpgConfig, Offsets, Strokes};
-use crate::flight::{Command, Controller, Estimate, Estimator, ImuSample};
+use crate::failsafe::FailsafeConfig;
+use crate::flight::{Command, Controller, Estimate, Estimator, ImuSample, References};
+use crate::gyro_bias::GyroBiasConfig;
 use crate::madgwick::{Madgwick, MadgwickConfig, quaternion_from_euler_deg};
 use crate::mounting::Mounting;
+use crate::onboard::{InvalidConfig, OnboardConfig, check};
 use crate::pid::{Pid, PidConfig};
 use crate::pwm::{Pulses, ServoPair};
 use crate::rls::{RlsConfig, WingbeatMean};
@@ -34,23 +38,11 @@ pub struct StackConfig {
     pub yaw_pid: PidConfig,
     pub cpg: CpgConfig,
     pub servos: ServoPair,
-}
-
-/// A configuration value out of range: the key, and what it must be.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct InvalidConfig {
-    pub key: &'static str,
-    pub expected: &'static str,
-}
-
-impl core::fmt::Display for InvalidConfig {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "`{}` must be {}", self.key, self.expected)
-    }
-}
-
-fn check(ok: bool, key: &'static str, expected: &'static str) -> Result<(), InvalidConfig> {
-    if ok { Ok(()) } else { Err(InvalidConfig { key, expected }) }
+    /// Start-up gyro-bias calibration of the firmware.
+    pub gyro_bias: GyroBiasConfig,
+    /// Input limits and the IMU hold limit of the cascade.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub failsafe: FailsafeConfig,
 }
 
 fn check_pid(pid: &PidConfig, keys: [&'static str; 5]) -> Result<(), InvalidConfig> {
@@ -65,7 +57,7 @@ fn check_pid(pid: &PidConfig, keys: [&'static str; 5]) -> Result<(), InvalidConf
 impl StackConfig {
     /// Checks every value the stack divides by, integrates or clamps with.
     pub fn validate(&self) -> Result<(), InvalidConfig> {
-        check(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0, "sample_rate_hz", "finite and > 0")?;
+        self.onboard().validate()?;
         check(self.madgwick.beta.is_finite() && self.madgwick.beta >= 0.0, "madgwick.beta", "finite and ≥ 0")?;
         let lambda = self.rls.forgetting;
         check(lambda > 0.0 && lambda <= 1.0, "rls.forgetting", "in (0, 1]")?;
@@ -78,21 +70,19 @@ impl StackConfig {
         check_pid(
             &self.yaw_pid,
             ["yaw_pid.kp", "yaw_pid.ki", "yaw_pid.kd", "yaw_pid.integral_limit", "yaw_pid.output_limit_deg"],
-        )?;
-        let cpg = &self.cpg;
-        check(cpg.frequency_hz.is_finite() && cpg.frequency_hz > 0.0, "cpg.frequency_hz", "finite and > 0")?;
-        check(cpg.amplitude_deg.is_finite() && cpg.amplitude_deg >= 0.0, "cpg.amplitude_deg", "finite and ≥ 0")?;
-        check(cpg.initial_phase_rad.is_finite(), "cpg.initial_phase_rad", "finite")?;
-        for (servo, keys) in [
-            (&self.servos.left, ["servos.left.min_us", "servos.left.stroke_step_deg", "servos.left"]),
-            (&self.servos.right, ["servos.right.min_us", "servos.right.stroke_step_deg", "servos.right"]),
-        ] {
-            check(servo.min_us.is_finite() && servo.min_us < servo.max_us, keys[0], "finite and below max_us")?;
-            check(servo.stroke_step_deg >= 0.0, keys[1], "≥ 0")?;
-            let finite = servo.center_us.is_finite() && servo.us_per_deg.is_finite() && servo.trim_deg.is_finite();
-            check(finite && servo.max_us.is_finite(), keys[2], "all finite")?;
+        )
+    }
+
+    /// What an artifact carries of it for the firmware.
+    pub fn onboard(&self) -> OnboardConfig {
+        OnboardConfig {
+            sample_rate_hz: self.sample_rate_hz,
+            mounting: self.mounting,
+            gyro_bias: self.gyro_bias,
+            cpg: self.cpg,
+            servos: self.servos,
+            failsafe: self.failsafe,
         }
-        Ok(())
     }
 
     /// Control period, s.
@@ -147,8 +137,7 @@ impl StackConfig {
         Ok(BaselineStack {
             estimator: self.attitude_estimator(initial_attitude_deg),
             controller: self.baseline_controller(initial_attitude_deg),
-            cpg: self.cpg(),
-            servos: self.servos,
+            actuator: Actuator::new(self.cpg(), self.servos),
         })
     }
 }
@@ -191,6 +180,10 @@ impl Estimator for AttitudeEstimator {
     fn estimate(&mut self, imu: &ImuSample) -> Estimate {
         Estimate { attitude_deg: self.update(imu.gyro_dps, imu.acc_g) }
     }
+
+    /// Keeps the attitude: the filter's quaternion is its best guess after an outage, and
+    /// the accelerometer pulls it back within a few samples.
+    fn reset(&mut self) {}
 }
 
 /// Slow means of pitch and roll (the RLS filters).
@@ -234,15 +227,13 @@ pub struct OffsetPid {
     yaw: Pid,
 }
 
-/// Attitude references, degrees; `None` leaves that channel uncontrolled (zero offset),
-/// as in the logs where only one channel was flown.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct References {
-    pub pitch_deg: Option<f32>,
-    pub yaw_deg: Option<f32>,
-}
-
 impl OffsetPid {
+    /// Both PIDs back to their initial state.
+    pub fn reset(&mut self) {
+        self.pitch.reset();
+        self.yaw.reset();
+    }
+
     /// Pitch PID on the slow pitch mean, yaw PID on the yaw angle.
     pub fn update(&mut self, references: References, pitch_mean_deg: f32, yaw_deg: f32) -> Offsets {
         Offsets {
@@ -300,6 +291,12 @@ impl Controller for BaselineController {
     fn command(&mut self, estimate: &Estimate, _imu: &ImuSample, references: &References) -> Command {
         Command::Offsets(self.update(estimate.attitude_deg, *references).1)
     }
+
+    /// Clears the PIDs' integrals and derivative memory (the RLS means re-converge by
+    /// themselves within a wingbeat).
+    fn reset(&mut self) {
+        self.offset_pid.reset();
+    }
 }
 
 /// One IMU sample and the pilot's references, body axes.
@@ -329,8 +326,7 @@ pub struct StackOutput {
 pub struct BaselineStack {
     estimator: AttitudeEstimator,
     controller: BaselineController,
-    cpg: Cpg,
-    servos: ServoPair,
+    actuator: Actuator,
 }
 
 impl BaselineStack {
@@ -338,17 +334,22 @@ impl BaselineStack {
     pub fn step(&mut self, input: &StackInput) -> StackOutput {
         let attitude_deg = self.estimator.update(input.imu.gyro_dps, input.imu.acc_g);
         let (slow, offsets) = self.controller.update(attitude_deg, input.references);
-        let cpg_phase_rad = self.cpg.phase_rad();
-        let strokes = self.cpg.step(offsets);
-        let pulses = self.servos.pulses(strokes);
-        StackOutput { attitude_deg, slow, offsets, cpg_phase_rad, strokes, pulses }
+        let actuation = self.actuator.actuate(&Command::Offsets(offsets));
+        StackOutput {
+            attitude_deg,
+            slow,
+            offsets,
+            cpg_phase_rad: actuation.cpg_phase_rad,
+            strokes: actuation.strokes,
+            pulses: actuation.pulses,
+        }
     }
 
     /// Accounts for `missed_steps` samples that never reached the stack (a gap in a
     /// replayed log): the oscillator phases move on.
     pub fn skip(&mut self, missed_steps: u32) {
         self.controller.skip(missed_steps);
-        self.cpg.advance(missed_steps);
+        self.actuator.cpg_mut().advance(missed_steps);
     }
 
     /// Replaces the current attitude estimate (with what the robot recorded after a gap);
@@ -360,7 +361,7 @@ impl BaselineStack {
 
     /// The oscillator (to replay the phase and amplitude a log recorded).
     pub fn cpg_mut(&mut self) -> &mut Cpg {
-        &mut self.cpg
+        self.actuator.cpg_mut()
     }
 
     /// The attitude filter.
