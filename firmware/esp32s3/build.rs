@@ -7,7 +7,7 @@
 
 use std::path::PathBuf;
 
-use snn_infer::artifact::{Artifact, NeuronKind};
+use snn_infer::artifact::{ArtifactBuf, NeuronKind};
 
 fn main() {
     println!("cargo:rerun-if-env-changed=SNN_ARTIFACT");
@@ -22,12 +22,9 @@ fn main() {
         )
     });
 
-    // The parser wants 4-byte aligned bytes, which a `Vec<u8>` does not promise: parse a
-    // word-aligned copy of exactly these bytes, as the firmware will.
-    let mut words = vec![0u32; bytes.len().div_ceil(4)];
-    bytemuck::cast_slice_mut::<u32, u8>(&mut words)[..bytes.len()].copy_from_slice(&bytes);
-    let aligned = &bytemuck::cast_slice::<u32, u8>(&words)[..bytes.len()];
-    let artifact = Artifact::parse(aligned).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    // Parsed from a word-aligned copy, as the firmware will read it.
+    let buffer = ArtifactBuf::new(&bytes);
+    let artifact = buffer.parse().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let (Some(estimator), Some(controller)) = (artifact.estimator(), artifact.controller()) else {
         panic!("{}: a cascade needs an estimator and a controller", path.display());
     };

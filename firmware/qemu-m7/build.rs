@@ -4,21 +4,18 @@
 //!
 //! `SNN_ARTIFACT` (default `../../artifacts/snn-cascade.snn`) must be a spiking cascade
 //! (estimator + controller); `ANN_ARTIFACT` (default `../../artifacts/ann-cascade.snn`) is
-//! an optional ANN cascade. Each is exported by `snn-train export`, with its parity vector
-//! beside it.
+//! an optional ANN cascade. Each is exported by `snn-train export`, with its parity flight
+//! (`.flight`, the rows `snn_infer::profile::Flight` reads) beside it.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use snn_infer::artifact::{Artifact, Network, NeuronKind};
-use snn_infer::profile::{Feed, Flight, flight_rows, threshold_factor_for_rate};
+use snn_infer::artifact::{ArtifactBuf, Network, NeuronKind};
+use snn_infer::onboard::OnboardConfig;
+use snn_infer::profile::{Feed, Flight, LEADING, threshold_factor_for_rate};
 
 /// Flight steps embedded for the measurement.
 const STEPS: usize = 1000;
-
-fn aligned(bytes: &[u8]) -> Vec<u32> {
-    bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap_or([0; 4]))).collect()
-}
 
 fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, sizes: &mut String) {
     println!("cargo:rerun-if-env-changed={variable}");
@@ -41,19 +38,26 @@ fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, 
         std::fs::write(out.join(format!("{name}.flight")), [0u8; 4]).unwrap();
         return;
     };
-    let words = aligned(&bytes);
-    let artifact = Artifact::parse(bytemuck::cast_slice(&words)).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let buffer = ArtifactBuf::new(&bytes);
+    let artifact = buffer.parse().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let (Some(estimator), Some(controller)) = (artifact.estimator(), artifact.controller()) else {
         panic!("{}: a cascade needs an estimator and a controller", path.display());
     };
     let kind = if name == "snn" { NeuronKind::Spiking } else { NeuronKind::Relu };
     assert!(estimator.kind == kind && controller.kind == kind, "{}: expected {kind:?} networks", path.display());
-    let parity = path.with_extension("parity.csv");
-    let text = std::fs::read_to_string(&parity)
-        .unwrap_or_else(|e| panic!("{}: {e} (export writes it beside the artifact)", parity.display()));
-    let flight = flight_rows(&text, controller.inputs(), controller.outputs(), STEPS)
-        .unwrap_or_else(|e| panic!("{}: {e}", parity.display()));
-    let steps = flight.len() / (8 + controller.inputs() + controller.outputs());
+    let flight_path = path.with_extension("flight");
+    println!("cargo:rerun-if-changed={}", flight_path.display());
+    let raw = std::fs::read(&flight_path)
+        .unwrap_or_else(|e| panic!("{}: {e} (export writes it beside the artifact)", flight_path.display()));
+    let stride = LEADING + controller.inputs() + controller.outputs();
+    let rows: Vec<f32> = raw.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    assert!(
+        raw.len() % 4 == 0 && Flight::new(&rows, controller.inputs(), controller.outputs()).is_some(),
+        "{}: not whole rows of {stride} values for this artifact's controller (re-export)",
+        flight_path.display()
+    );
+    let flight = &rows[..rows.len().min(STEPS * stride)];
+    let steps = flight.len() / stride;
     std::fs::write(out.join(format!("{name}.snn")), &bytes).unwrap();
     std::fs::write(
         out.join(format!("{name}.flight")),
@@ -61,7 +65,7 @@ fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, 
     )
     .unwrap();
     if kind == NeuronKind::Spiking {
-        rate_variants(&estimator, &controller, &flight, out, sizes);
+        rate_variants(&estimator, &controller, artifact.onboard(), flight, out, sizes);
     }
     writeln!(sizes, "pub const {upper}_PRESENT: bool = true;").unwrap();
     writeln!(sizes, "pub const {upper}_EST_NEURONS: usize = {};", estimator.hidden_neurons()).unwrap();
@@ -76,7 +80,14 @@ const RATE_TARGETS: [u32; 3] = [50, 100, 200];
 
 /// For each target rate, the estimator and controller with their thresholds scaled to reach
 /// it on the embedded flight (equivalently, their weights divided), embedded as artifacts.
-fn rate_variants(estimator: &Network<'_>, controller: &Network<'_>, rows: &[f32], out: &Path, sizes: &mut String) {
+fn rate_variants(
+    estimator: &Network<'_>,
+    controller: &Network<'_>,
+    onboard: &OnboardConfig,
+    rows: &[f32],
+    out: &Path,
+    sizes: &mut String,
+) {
     let flight = Flight::new(rows, controller.inputs(), controller.outputs()).expect("whole rows");
     writeln!(sizes, "static RATE_VARIANTS: [RateVariant; {}] = [", RATE_TARGETS.len()).unwrap();
     for target in RATE_TARGETS {
@@ -84,7 +95,7 @@ fn rate_variants(estimator: &Network<'_>, controller: &Network<'_>, rows: &[f32]
         for (network, feed, part) in
             [(estimator, Feed::Estimator, "estimator"), (controller, Feed::Controller, "controller")]
         {
-            let (factor, bytes) = threshold_factor_for_rate(network, &flight, feed, target, flight.steps())
+            let (factor, bytes) = threshold_factor_for_rate(network, onboard, &flight, feed, target, flight.steps())
                 .unwrap_or_else(|e| panic!("{part} at {target}‰: {e}"));
             let file = format!("rate{target}_{part}.snn");
             std::fs::write(out.join(&file), bytes).unwrap();

@@ -1,9 +1,12 @@
 //! The exported spiking cascade flying the robot on its ESP32-S3 flight controller.
 //!
-//! A 100 Hz timer interrupt reads one sample from the 6-axis I2C IMU, maps it to body axes,
-//! subtracts the start-up gyro bias and runs one cascade step (event-driven SNN estimator →
-//! SNN controller → CPG → servos), then writes both wing servo pulses to LEDC PWM. The main
-//! loop prints a status line once a second.
+//! A timer interrupt at the artifact's sample rate reads one sample from the 6-axis I2C IMU,
+//! maps it to body axes, subtracts the start-up gyro bias and runs one cascade step (input
+//! guard → event-driven SNN estimator → SNN controller → CPG → servos), then writes both wing
+//! servo pulses to LEDC PWM. The main loop prints a status line once a second. Everything
+//! but the wiring — sample rate, IMU mounting, gyro-bias calibration, CPG, servo calibration
+//! and limits, failsafe — comes from the artifact, as `snn-train export` wrote it from the
+//! stack config.
 //!
 //! Written against esp-hal 1.2.2 (esp-backtrace 0.20, esp-println 0.18,
 //! esp-bootloader-esp-idf 0.6); the repository's CI has no Xtensa toolchain to build it.
@@ -18,7 +21,9 @@ use critical_section::Mutex;
 use embedded_hal::pwm::SetDutyCycle;
 use esp_backtrace as _;
 use esp_hal::i2c::master::{Config as I2cConfig, Error as I2cError, I2c, SoftwareTimeout};
-use esp_hal::ledc::channel::{self as ledc_channel, Channel, ChannelIFace, config::Config as ChannelConfig};
+use esp_hal::ledc::channel::{
+    self as ledc_channel, Channel as LedcChannel, ChannelIFace, config::Config as ChannelConfig,
+};
 use esp_hal::ledc::timer::{
     self as ledc_timer, LSClockSource, TimerIFace, config::Config as TimerConfig, config::Duty,
 };
@@ -28,13 +33,15 @@ use esp_hal::time::{Duration, Instant, Rate};
 use esp_hal::timer::{PeriodicTimer, timg::TimerGroup};
 use esp_hal::{Blocking, clock::CpuClock, gpio::DriveMode, handler, main};
 use esp_println::println;
-use snn_infer::artifact::{Aligned, Artifact, ArtifactError};
+use snn_infer::artifact::{Aligned, Artifact, ArtifactError, Channel};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
-use snn_infer::gyro_bias::{GyroBias, GyroBiasConfig};
-use snn_infer::mounting::{Axis, Mounting, SignedAxis};
-use snn_infer::pwm::{Pulses, ServoConfig, ServoPair};
+use snn_infer::failsafe::Health;
+use snn_infer::flight::{ImuSample, References};
+use snn_infer::gyro_bias::GyroBias;
+use snn_infer::mounting::Mounting;
+use snn_infer::onboard::OnboardConfig;
+use snn_infer::pwm::{Pulses, ServoPair};
 use snn_infer::runtime::{EventSnn, LifArrays};
-use snn_infer::{cpg::CpgConfig, flight::ImuSample, stack::References};
 use static_cell::StaticCell;
 
 esp_bootloader_esp_idf::esp_app_desc!();
@@ -49,9 +56,6 @@ type ImuSclPin = GPIO9<'static>;
 type ServoLeftPin = GPIO4<'static>;
 type ServoRightPin = GPIO5<'static>;
 
-/// Control loop and IMU period, one value in two units (configs/stack.toml `sample_rate_hz = 100`).
-const CONTROL_PERIOD_US: u64 = 10_000;
-const CONTROL_PERIOD_S: f32 = 0.01;
 const REPORT_PERIOD: Duration = Duration::from_secs(1);
 
 // IMU: the MPU-6000/6050/ICM-20602 register map.
@@ -70,46 +74,17 @@ const IMU_TIMEOUT_MS: u64 = 2;
 /// Control periods to wait after waking the IMU: its gyro needs ~30 ms to give valid rates.
 const IMU_SETTLE_STEPS: u32 = 10;
 
-/// Body axes in board axes (configs/stack.toml `mounting = ["-y", "+x", "+z"]`): body x (roll)
-/// = −board y, body y (pitch) = +board x, body z (yaw) = +board z, so a robot at rest reads
-/// +1 g on body z. Another board or mounting needs its own mapping here.
-const BODY_FROM_BOARD: [SignedAxis; 3] = [
-    SignedAxis { axis: Axis::Y, negated: true },
-    SignedAxis { axis: Axis::X, negated: false },
-    SignedAxis { axis: Axis::Z, negated: false },
-];
-/// Start-up gyro bias: 1 s of stillness (configs/datagen.toml `[gyro_bias]`).
-const GYRO_BIAS: GyroBiasConfig = GyroBiasConfig { startup_samples: 100, max_rate_dps: 5.0 };
-
-/// The robot's CPG and servos (configs/stack.toml).
-const CPG: CpgConfig = CpgConfig { amplitude_deg: 64.4, frequency_hz: 3.25, initial_phase_rad: 0.0 };
-/// The servos' pulse range, µs (the robot's pulses are 500–2500 µs).
-const SERVO_MIN_US: f32 = 500.0;
-const SERVO_MAX_US: f32 = 2500.0;
-const LEFT_SERVO: ServoConfig = ServoConfig {
-    center_us: 1400.0,
-    us_per_deg: 11.0,
-    trim_deg: 3.04,
-    stroke_step_deg: 1.0,
-    min_us: SERVO_MIN_US,
-    max_us: SERVO_MAX_US,
-};
-const SERVOS: ServoPair = ServoPair {
-    left: LEFT_SERVO,
-    right: ServoConfig { center_us: 1600.0, us_per_deg: -11.0, trim_deg: -2.93, ..LEFT_SERVO },
-};
 const SERVO_PWM_HZ: u32 = 50;
 const SERVO_PERIOD_US: f32 = 1e6 / SERVO_PWM_HZ as f32;
 
-/// Hold the body level in pitch, leave yaw free. A real flight takes these from the radio link.
-const REFERENCES: References = References { pitch_deg: Some(0.0), yaw_deg: None };
-/// What a failed read feeds the cascade: it holds the last good sample and counts the reject.
+/// What a failed read feeds the cascade: its guard holds the last good sample (for at most
+/// the artifact's hold limit, then parks the wings) and counts the reject.
 const NO_SAMPLE: ImuSample = ImuSample { gyro_dps: [f32::NAN; 3], acc_g: [f32::NAN; 3] };
 
 include!(concat!(env!("OUT_DIR"), "/sizes.rs"));
 
 type Snn<const N: usize> = EventSnn<'static, LifArrays<N>>;
-type SnnCascade = Cascade<NetworkEstimator<'static, Snn<EST_NEURONS>>, NetworkController<'static, Snn<CTRL_NEURONS>>>;
+type SnnCascade = Cascade<NetworkEstimator<Snn<EST_NEURONS>>, NetworkController<Snn<CTRL_NEURONS>>>;
 
 static ARTIFACT: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/cascade.snn")));
 /// The servo channels borrow their LEDC timer for as long as they live: for ever.
@@ -123,6 +98,8 @@ struct Control {
     imu: Imu,
     servos: Servos,
     cascade: SnnCascade,
+    /// Level in pitch, the heading held: a real flight takes these from the radio link.
+    references: References,
     status: Status,
 }
 
@@ -130,7 +107,8 @@ struct Control {
 #[derive(Clone, Copy)]
 struct Status {
     steps: u32,
-    held_samples: u32,
+    /// The cascade's input guard: rejected samples and references, failsafe entries.
+    health: Health,
     servo_errors: u32,
     /// Longest step so far (IMU read included), against the 10 ms budget.
     max_step_us: u64,
@@ -141,14 +119,14 @@ impl Control {
     fn step(&mut self) {
         let start = Instant::now();
         let imu = self.imu.read().unwrap_or(NO_SAMPLE);
-        let out = self.cascade.step(&imu, &REFERENCES);
-        if self.servos.write(out.pulses).is_err() {
+        let pulses = self.cascade.step(&imu, &self.references).actuation.pulses;
+        if self.servos.write(pulses).is_err() {
             self.status.servo_errors = self.status.servo_errors.saturating_add(1);
         }
         let status = &mut self.status;
         status.steps = status.steps.wrapping_add(1);
-        status.held_samples = self.cascade.rejected_samples();
-        status.pulses = out.pulses;
+        status.health = self.cascade.health();
+        status.pulses = pulses;
         status.max_step_us = status.max_step_us.max(start.elapsed().as_micros());
     }
 }
@@ -173,13 +151,13 @@ struct Imu {
 
 impl Imu {
     /// Wakes the IMU and sets ±2000 dps and ±8 g full scale (an absent IMU fails the first write).
-    fn new(mut i2c: I2c<'static, Blocking>, mounting: Mounting) -> Result<Self, I2cError> {
+    fn new(mut i2c: I2c<'static, Blocking>, onboard: &OnboardConfig) -> Result<Self, I2cError> {
         for (register, value) in
             [(REG_PWR_MGMT_1, 0x00), (REG_GYRO_CONFIG, GYRO_FS_2000_DPS), (REG_ACCEL_CONFIG, ACCEL_FS_8_G)]
         {
             i2c.write(IMU_ADDRESS, &[register, value])?;
         }
-        Ok(Imu { i2c, mounting, bias: GYRO_BIAS.init() })
+        Ok(Imu { i2c, mounting: onboard.mounting, bias: onboard.gyro_bias.init() })
     }
 
     /// One sample in body axes, bias-corrected; `NO_SAMPLE` while the bias is still averaged.
@@ -199,8 +177,10 @@ impl Imu {
 
 /// The two wing servos on LEDC PWM.
 struct Servos {
-    left: Channel<'static, LowSpeed>,
-    right: Channel<'static, LowSpeed>,
+    left: LedcChannel<'static, LowSpeed>,
+    right: LedcChannel<'static, LowSpeed>,
+    /// Calibration and limits, from the artifact.
+    config: ServoPair,
 }
 
 // SAFETY: a `Channel` is not `Send` only because it holds shared references to the LEDC
@@ -210,7 +190,11 @@ unsafe impl Send for Servos {}
 
 impl Servos {
     fn write(&mut self, pulses: Pulses) -> Result<(), ledc_channel::Error> {
-        for (channel, pulse_us) in [(&mut self.left, pulses.left_us), (&mut self.right, pulses.right_us)] {
+        let (left, right) = (&self.config.left, &self.config.right);
+        for (channel, pulse_us) in [
+            (&mut self.left, left.limit_pulse_us(pulses.left_us)),
+            (&mut self.right, right.limit_pulse_us(pulses.right_us)),
+        ] {
             let max_duty = channel.max_duty_cycle();
             channel.set_duty_cycle(duty_from_us(pulse_us, max_duty))?;
         }
@@ -218,22 +202,28 @@ impl Servos {
     }
 }
 
-/// Duty of the 50 Hz servo signal for a pulse width. The cascade already keeps pulses within
-/// the servo limits; the clamp guards the servos anyway (a NaN would give no pulse at all).
+/// Duty of the 50 Hz servo signal for a pulse width (already within the servo's limits: the
+/// cascade keeps them so, and `write` limits them again before they reach a servo).
 fn duty_from_us(pulse_us: f32, max_duty: u16) -> u16 {
-    let pulse_us = pulse_us.clamp(SERVO_MIN_US, SERVO_MAX_US);
     (pulse_us / SERVO_PERIOD_US * f32::from(max_duty) + 0.5) as u16
 }
 
-/// Parses the embedded artifact and builds the cascade as firmware/qemu-m7 does.
-fn build_cascade() -> Result<SnnCascade, ArtifactError> {
+/// Parses the embedded artifact and builds the cascade as firmware/qemu-m7 does; returns it
+/// with the onboard configuration and the references for the channels the controller flies.
+fn build_cascade() -> Result<(SnnCascade, OnboardConfig, References), ArtifactError> {
     let artifact = Artifact::parse(&ARTIFACT.0)?;
     let (Some(estimator), Some(controller)) = (artifact.estimator(), artifact.controller()) else {
         return Err(ArtifactError::Malformed("network count"));
     };
-    let e = NetworkEstimator::new(estimator, EventSnn::new(estimator, LifArrays::new())?, CONTROL_PERIOD_S)?;
-    let c = NetworkController::new(controller, EventSnn::new(controller, LifArrays::new())?)?;
-    Ok(Cascade::new(e, c, CPG.init(CONTROL_PERIOD_S), SERVOS))
+    let onboard = *artifact.onboard();
+    let e = NetworkEstimator::new(EventSnn::new(estimator, LifArrays::new())?, onboard.sample_period_s())?;
+    let c = NetworkController::new(EventSnn::new(controller, LifArrays::new())?)?;
+    let reads = |channel: Channel| controller.input_channels().contains(&channel);
+    let references = References {
+        pitch_deg: reads(Channel::RefPitch).then_some(0.0),
+        yaw_deg: (reads(Channel::RefYaw) || reads(Channel::YawError)).then_some(0.0),
+    };
+    Ok((Cascade::new(e, c, &onboard), onboard, references))
 }
 
 #[main]
@@ -241,8 +231,13 @@ fn main() -> ! {
     let peripherals = esp_hal::init(esp_hal::Config::default().with_cpu_clock(CpuClock::max()));
 
     // The artifact is checked before any actuator moves.
-    let cascade = or_halt(build_cascade(), "artifact refused");
-    println!("spiking cascade: {} B artifact, {EST_NEURONS} + {CTRL_NEURONS} hidden neurons", ARTIFACT.0.len());
+    let (cascade, onboard, references) = or_halt(build_cascade(), "artifact refused");
+    println!(
+        "spiking cascade: {} B artifact, {EST_NEURONS} + {CTRL_NEURONS} hidden neurons, {} Hz, references {:?}",
+        ARTIFACT.0.len(),
+        onboard.sample_rate_hz,
+        references
+    );
 
     // Servos: one 50 Hz LEDC timer at 14 bits (1.22 µs a step), one channel per wing.
     let mut pwm = Ledc::new(peripherals.LEDC);
@@ -259,6 +254,7 @@ fn main() -> ! {
     let mut servos = Servos {
         left: pwm.channel(ledc_channel::Number::Channel0, left_pin),
         right: pwm.channel(ledc_channel::Number::Channel1, right_pin),
+        config: onboard.servos,
     };
     let channel_config: ChannelConfig<'static, LowSpeed> =
         ChannelConfig { timer: pwm_timer, duty_pct: 0, drive_mode: DriveMode::PushPull };
@@ -266,21 +262,21 @@ fn main() -> ! {
         or_halt(channel.configure(channel_config), "servo PWM channel");
     }
     // Wings parked at their centres until the loop runs.
-    let parked = SERVOS.pulses(None);
+    let parked = onboard.servos.pulses(None);
     or_halt(servos.write(parked), "servo PWM duty");
 
-    let mounting = or_halt(Mounting::new(BODY_FROM_BOARD), "IMU mounting");
     let i2c_config = I2cConfig::default()
         .with_frequency(Rate::from_khz(IMU_I2C_KHZ))
         .with_software_timeout(SoftwareTimeout::Transaction(Duration::from_millis(IMU_TIMEOUT_MS)));
     let (sda, scl): (ImuSdaPin, ImuSclPin) = (peripherals.GPIO8, peripherals.GPIO9);
     let i2c = or_halt(I2c::new(peripherals.I2C0, i2c_config), "I2C").with_sda(sda).with_scl(scl);
-    let mut imu = or_halt(Imu::new(i2c, mounting), "IMU");
+    let mut imu = or_halt(Imu::new(i2c, &onboard), "IMU");
 
     // The gyro bias is averaged at the loop's own rate while the robot rests.
     let timg0 = TimerGroup::new(peripherals.TIMG0);
     let mut timer = PeriodicTimer::new(timg0.timer0);
-    or_halt(timer.start(Duration::from_micros(CONTROL_PERIOD_US)), "control timer");
+    let period_us = (1e6 / onboard.sample_rate_hz + 0.5) as u64;
+    or_halt(timer.start(Duration::from_micros(period_us)), "control timer");
     for _ in 0..IMU_SETTLE_STEPS {
         timer.wait();
     }
@@ -299,8 +295,8 @@ fn main() -> ! {
         println!("gyro bias {x:.2} {y:.2} {z:.2} dps (body axes); flying");
     }
 
-    let status = Status { steps: 0, held_samples: 0, servo_errors: 0, max_step_us: 0, pulses: parked };
-    let mut control = Control { timer, imu, servos, cascade, status };
+    let status = Status { steps: 0, health: cascade.health(), servo_errors: 0, max_step_us: 0, pulses: parked };
+    let mut control = Control { timer, imu, servos, cascade, references, status };
     control.timer.set_interrupt_handler(control_tick);
     // Handed over before the interrupt is enabled, so the handler never finds `None`.
     critical_section::with(|cs| {
@@ -314,9 +310,20 @@ fn main() -> ! {
             core::hint::spin_loop();
         }
         if let Some(s) = critical_section::with(|cs| CONTROL.borrow_ref(cs).as_ref().map(|c| c.status)) {
+            let h = s.health;
             println!(
-                "step {} | held samples {} | servo errors {} | max step {} us | pulses L {:.0} R {:.0} us",
-                s.steps, s.held_samples, s.servo_errors, s.max_step_us, s.pulses.left_us, s.pulses.right_us
+                "step {} | held samples {} | rejected references {} | failsafe entries {}{} | servo errors {} | \
+                 max step {} us of {} | pulses L {:.0} R {:.0} us",
+                s.steps,
+                h.rejected_samples,
+                h.rejected_references,
+                h.failsafe_entries,
+                if h.in_failsafe { " (IN FAILSAFE: wings parked)" } else { "" },
+                s.servo_errors,
+                s.max_step_us,
+                period_us,
+                s.pulses.left_us,
+                s.pulses.right_us
             );
         }
     }

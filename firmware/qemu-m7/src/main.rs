@@ -21,11 +21,9 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use snn_infer::artifact::{Aligned, Artifact};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
-use snn_infer::cpg::CpgConfig;
 use snn_infer::profile::{
     CascadeProfile, Clock, Feed, Flight, NetworkProfile, PARITY_TOLERANCE, profile_cascade, profile_network,
 };
-use snn_infer::pwm::{ServoConfig, ServoPair};
 use snn_infer::runtime::{AnnArrays, DenseAnn, DenseSnn, EventSnn, LifArrays};
 
 /// The spiking cascade's networks with their thresholds scaled to reach a target spike rate
@@ -47,22 +45,6 @@ static ANN_FLIGHT: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_D
 
 /// SysTick ticks per instruction under `-icount shift=0` (25 MHz SysTick, 1 ns/instruction).
 const INSTRUCTIONS_PER_TICK: u32 = 40;
-const CONTROL_PERIOD_S: f32 = 0.01;
-
-/// The robot's CPG and servos (configs/stack.toml).
-fn actuation() -> (snn_infer::cpg::Cpg, ServoPair) {
-    let cpg = CpgConfig { amplitude_deg: 64.4, frequency_hz: 3.25, initial_phase_rad: 0.0 }.init(CONTROL_PERIOD_S);
-    let left = ServoConfig {
-        center_us: 1400.0,
-        us_per_deg: 11.0,
-        trim_deg: 3.04,
-        stroke_step_deg: 1.0,
-        min_us: 500.0,
-        max_us: 2500.0,
-    };
-    let right = ServoConfig { center_us: 1600.0, us_per_deg: -11.0, trim_deg: -2.93, ..left };
-    (cpg, ServoPair { left, right })
-}
 
 /// SysTick (24-bit, counting down) extended to a monotonic instruction count.
 struct SysTickClock {
@@ -160,31 +142,35 @@ fn main() -> ! {
         }
     };
     let (estimator, controller) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
-    hprintln!("spiking cascade: artifact {} B in flash, {} flight steps", SNN_BLOB.0.len(), SNN_STEPS);
+    // Everything besides the networks comes from the artifact too (the stack config it was
+    // exported with): control period, CPG, servos, failsafe.
+    let onboard = *artifact.onboard();
+    hprintln!(
+        "spiking cascade: artifact {} B in flash, {} flight steps, {} Hz, CPG {} Hz",
+        SNN_BLOB.0.len(),
+        SNN_STEPS,
+        onboard.sample_rate_hz,
+        onboard.cpg.frequency_hz
+    );
 
     type Event<'a, const N: usize> = EventSnn<'a, LifArrays<N>>;
     type Dense<'a, const N: usize> = DenseSnn<'a, LifArrays<N>>;
     macro_rules! cascade {
         ($runtime:ident) => {{
-            let (cpg, servos) = actuation();
             let e = NetworkEstimator::new(
-                estimator,
                 $runtime::<SNN_EST_NEURONS>::new(estimator, LifArrays::new()).unwrap(),
-                CONTROL_PERIOD_S,
+                onboard.sample_period_s(),
             )
             .unwrap();
-            let c = NetworkController::new(
-                controller,
-                $runtime::<SNN_CTRL_NEURONS>::new(controller, LifArrays::new()).unwrap(),
-            )
-            .unwrap();
-            Cascade::new(e, c, cpg, servos)
+            let c = NetworkController::new($runtime::<SNN_CTRL_NEURONS>::new(controller, LifArrays::new()).unwrap())
+                .unwrap();
+            Cascade::new(e, c, &onboard)
         }};
     }
     let flight = Flight::new(f32s(SNN_FLIGHT), SNN_CTRL_INPUTS, SNN_CTRL_OUTPUTS).unwrap();
     let mut clock = SysTickClock::new();
     let ram = size_of::<
-        Cascade<NetworkEstimator<'_, Event<'_, SNN_EST_NEURONS>>, NetworkController<'_, Event<'_, SNN_CTRL_NEURONS>>>,
+        Cascade<NetworkEstimator<Event<'_, SNN_EST_NEURONS>>, NetworkController<Event<'_, SNN_CTRL_NEURONS>>>,
     >();
     report("event-driven SNN", "spike rate", &profile_cascade(&mut cascade!(Event), &flight, &mut clock), ram);
     report("dense SNN", "spike rate", &profile_cascade(&mut cascade!(Dense), &flight, &mut clock), ram);
@@ -192,8 +178,8 @@ fn main() -> ! {
     let mut est = Event::<SNN_EST_NEURONS>::new(estimator, LifArrays::new()).unwrap();
     let mut ctrl = Event::<SNN_CTRL_NEURONS>::new(controller, LifArrays::new()).unwrap();
     let steps = flight.steps();
-    let e = profile_network(&mut est, &estimator, &flight, Feed::Estimator, 0.0, steps, &mut clock);
-    let c = profile_network(&mut ctrl, &controller, &flight, Feed::Controller, 0.0, steps, &mut clock);
+    let e = profile_network(&mut est, &flight, Feed::Estimator, 0.0, steps, &mut clock);
+    let c = profile_network(&mut ctrl, &flight, Feed::Controller, 0.0, steps, &mut clock);
     report_rate(0, (e, 0.0), (c, 0.0));
     for variant in &RATE_VARIANTS {
         let parse = |blob: &'static Aligned<[u8]>| Artifact::parse(&blob.0).ok().and_then(|a| a.estimator());
@@ -204,8 +190,8 @@ fn main() -> ! {
         };
         let mut est = Event::<SNN_EST_NEURONS>::new(scaled_estimator, LifArrays::new()).unwrap();
         let mut ctrl = Event::<SNN_CTRL_NEURONS>::new(scaled_controller, LifArrays::new()).unwrap();
-        let e = profile_network(&mut est, &scaled_estimator, &flight, Feed::Estimator, 1.0, steps, &mut clock);
-        let c = profile_network(&mut ctrl, &scaled_controller, &flight, Feed::Controller, 1.0, steps, &mut clock);
+        let e = profile_network(&mut est, &flight, Feed::Estimator, 1.0, steps, &mut clock);
+        let c = profile_network(&mut ctrl, &flight, Feed::Controller, 1.0, steps, &mut clock);
         report_rate(
             variant.target_per_mille,
             (e, variant.estimator_threshold_factor),
@@ -216,24 +202,20 @@ fn main() -> ! {
     if ANN_PRESENT {
         let artifact = Artifact::parse(&ANN_BLOB.0).unwrap();
         let (estimator, controller) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
-        let (cpg, servos) = actuation();
+        let onboard = artifact.onboard();
         let e = NetworkEstimator::new(
-            estimator,
             DenseAnn::new(estimator, AnnArrays::<ANN_EST_NEURONS>::new()).unwrap(),
-            CONTROL_PERIOD_S,
+            onboard.sample_period_s(),
         )
         .unwrap();
-        let c = NetworkController::new(
-            controller,
-            DenseAnn::new(controller, AnnArrays::<ANN_CTRL_NEURONS>::new()).unwrap(),
-        )
-        .unwrap();
-        let mut ann = Cascade::new(e, c, cpg, servos);
+        let c =
+            NetworkController::new(DenseAnn::new(controller, AnnArrays::<ANN_CTRL_NEURONS>::new()).unwrap()).unwrap();
+        let mut ann = Cascade::new(e, c, onboard);
         hprintln!("ANN cascade: artifact {} B in flash", ANN_BLOB.0.len());
         let ram = size_of::<
             Cascade<
-                NetworkEstimator<'_, DenseAnn<'_, AnnArrays<ANN_EST_NEURONS>>>,
-                NetworkController<'_, DenseAnn<'_, AnnArrays<ANN_CTRL_NEURONS>>>,
+                NetworkEstimator<DenseAnn<'_, AnnArrays<ANN_EST_NEURONS>>>,
+                NetworkController<DenseAnn<'_, AnnArrays<ANN_CTRL_NEURONS>>>,
             >,
         >();
         let flight = Flight::new(f32s(ANN_FLIGHT), ANN_CTRL_INPUTS, ANN_CTRL_OUTPUTS).unwrap();
