@@ -9,6 +9,9 @@ use std::fmt::Write as _;
 use std::io::Write;
 use std::path::Path;
 
+use snn_infer::flight::ImuSample;
+use snn_infer::stack::References;
+
 use crate::atomic::write_atomically;
 use crate::error::{Error, Result};
 
@@ -143,6 +146,20 @@ impl FlightLog {
         let [x, y, z] = columns.map(|c| self.get(c));
         let (x, y, z) = (x?, y?, z?);
         Some((0..self.len()).map(|k| [x[k], y[k], z[k]]).collect())
+    }
+
+    /// The IMU sample of row `k` (absent columns read 0).
+    pub fn imu(&self, k: usize) -> ImuSample {
+        let column = |c: Column| self.get(c).map_or(0.0, |v| v[k]);
+        ImuSample { gyro_dps: Column::GYRO.map(column), acc_g: Column::ACC.map(column) }
+    }
+
+    /// The references of row `k` (a channel without its column is uncontrolled).
+    pub fn references(&self, k: usize) -> References {
+        References {
+            pitch_deg: self.get(Column::RefPitch).map(|r| r[k]),
+            yaw_deg: self.get(Column::RefYaw).map(|r| r[k]),
+        }
     }
 
     /// Missing samples before each row (0 where the log has no gap column).

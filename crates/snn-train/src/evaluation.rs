@@ -151,17 +151,6 @@ pub fn onboard_networks<'a>(
     })
 }
 
-/// The IMU sample of row `k` (absent columns read 0).
-pub fn imu(log: &FlightLog, k: usize) -> ImuSample {
-    let column = |c: Column| log.get(c).map_or(0.0, |v| v[k]);
-    ImuSample { gyro_dps: Column::GYRO.map(column), acc_g: Column::ACC.map(column) }
-}
-
-/// The references of row `k` (a channel without its column is uncontrolled).
-pub fn references(log: &FlightLog, k: usize) -> References {
-    References { pitch_deg: log.get(Column::RefPitch).map(|r| r[k]), yaw_deg: log.get(Column::RefYaw).map(|r| r[k]) }
-}
-
 /// Mean and standard deviation of segment RMSEs, degrees (deg/s for rates).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Stat {
@@ -273,9 +262,9 @@ pub fn run_offline(deployed: &Deployed, log: &FlightLog, sample_period_s: f32) -
     let (mut estimator, mut controller) = deployed.onboard(sample_period_s)?;
     let mut outputs = Outputs::default();
     for k in 0..log.len() {
-        let sample = imu(log, k);
+        let sample = log.imu(k);
         let estimate = estimator.estimate(&sample);
-        outputs.commands.push(controller.command(&estimate, &sample, &references(log, k)));
+        outputs.commands.push(controller.command(&estimate, &sample, &log.references(k)));
         outputs.attitude_deg.push(estimate.attitude_deg);
     }
     Ok(outputs)

@@ -25,7 +25,7 @@ use snn_infer::yaw::YawIntegrator;
 
 use crate::config::Resolved;
 use crate::error::{Error, Result};
-use crate::evaluation::{aligned_words, imu, onboard_networks, references};
+use crate::evaluation::{aligned_words, onboard_networks};
 use crate::model::{HiddenLayer, Network, NeuronKind};
 
 /// Minimum length of the parity flight.
@@ -162,7 +162,7 @@ pub fn parity_vector(
     let estimator_channels = channels(estimator.0, &estimator.0.config.data.inputs, "inputs")?;
     let mut inputs = Vec::with_capacity(steps * estimator_channels.len());
     for k in 0..steps {
-        let sample = imu(log, k);
+        let sample = log.imu(k);
         let none = Estimate::default();
         inputs.extend(estimator_channels.iter().map(|c| controller_input(*c, &none, &sample, &References::default())));
     }
@@ -188,7 +188,7 @@ pub fn parity_vector(
     for k in 0..steps {
         let y = &estimator_trace.outputs[k * no..(k + 1) * no];
         let estimate = Estimate { attitude_deg: [y[roll], y[pitch], yaw.update(y[rate])] };
-        let (sample, refs) = (imu(log, k), references(log, k));
+        let (sample, refs) = (log.imu(k), log.references(k));
         controller_inputs.extend(controller_channels.iter().map(|c| controller_input(*c, &estimate, &sample, &refs)));
     }
     let controller_trace = burn_trace(controller_config, controller_model, controller_inputs, steps);
@@ -336,7 +336,7 @@ where
 {
     let mut worst = 0.0_f32;
     for k in 0..log.len() {
-        let output = cascade.step(&imu(log, k), &references(log, k));
+        let output = cascade.step(&log.imu(k), &log.references(k));
         let expected = &trace.outputs[k * trace.output_count..(k + 1) * trace.output_count];
         for (o, (e, c)) in expected.iter().zip(controller.output_scale).enumerate() {
             let y = output.command.output(controller.output_channel(o)).unwrap_or(f32::NAN);
