@@ -15,7 +15,7 @@ use snn_infer::artifact::{Artifact, Network};
 use snn_infer::profile::{Feed, Flight, NetworkProfile, profile_network, threshold_factor_for_rate};
 use snn_infer::runtime::{EventSnn, LifVecs};
 use snn_infer::stack::StackConfig;
-use snn_train::evaluation::{Deployed, aligned_words};
+use snn_train::deployment::{Deployed, aligned_words};
 use snn_train::onboard::{CascadeCost, Nanoseconds, STEPS, cascade_cost, parity_rows};
 
 /// Repetitions; the fastest is reported (the least disturbed by the rest of the machine).

@@ -24,8 +24,8 @@ use snn_infer::stack::{References, StackConfig};
 use snn_infer::yaw::YawIntegrator;
 
 use crate::config::Resolved;
+use crate::deployment::{aligned_words, onboard_networks};
 use crate::error::{Error, Result};
-use crate::evaluation::{aligned_words, onboard_networks};
 use crate::model::{HiddenLayer, Network, NeuronKind};
 
 /// Minimum length of the parity flight.

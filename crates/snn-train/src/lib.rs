@@ -15,6 +15,7 @@ pub fn keep_large_allocations() {
 
 pub mod config;
 pub mod dataset;
+pub mod deployment;
 pub mod error;
 pub mod evaluation;
 pub mod export;

@@ -12,8 +12,8 @@ use snn_infer::profile::{CascadeProfile, Clock, Flight, flight_rows, profile_cas
 use snn_infer::runtime::{AnnStorage, AnnVecs, DenseAnn, DenseSnn, EventSnn, LifStorage, LifVecs, NetworkRuntime};
 use snn_infer::stack::StackConfig;
 
+use crate::deployment::Deployed;
 use crate::error::{Error, Result};
-use crate::evaluation::Deployed;
 
 /// Parity steps flown per repetition, as in the firmware.
 pub const STEPS: usize = 1000;

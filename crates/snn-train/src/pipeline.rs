@@ -21,8 +21,9 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::config::{Resolved, TrainConfig};
+use crate::deployment::Deployed;
 use crate::error::{Error, Result};
-use crate::evaluation::{self, Deployed, EvaluationConfig, Instances, Segments};
+use crate::evaluation::{self, EvaluationConfig, Instances, Segments};
 use crate::export::PARITY_STEPS;
 use crate::train::{Progress, Which};
 

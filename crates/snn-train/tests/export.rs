@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use snn_infer::artifact::Artifact;
 use snn_train::config::{Resolved, TrainConfig};
+use snn_train::deployment::aligned_words;
 use snn_train::export::{PARITY_STEPS, export};
 use snn_train::train::{Progress, Which, load_weights, train};
 
@@ -62,10 +63,6 @@ fn stack() -> snn_infer::stack::StackConfig {
     datagen::config::load(&repo().join("configs/stack.toml"), &[]).unwrap()
 }
 
-fn aligned(bytes: &[u8]) -> Vec<u32> {
-    bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect()
-}
-
 fn check(estimator: &Resolved, controller: &Resolved, out: &Path) {
     let report = export(estimator, Some(controller), Which::Best, out, None, &stack()).unwrap();
     for r in &report.results {
@@ -82,7 +79,7 @@ fn check(estimator: &Resolved, controller: &Resolved, out: &Path) {
     assert_eq!(report.results.iter().filter(|r| r.runtime == "onboard cascade").count(), 1);
 
     // Weights round-trip bit-exactly: the artifact's input weights are the model's, by source.
-    let words = aligned(&std::fs::read(out).unwrap());
+    let words = aligned_words(&std::fs::read(out).unwrap());
     let artifact = Artifact::parse(bytemuck::cast_slice(&words)).unwrap();
     let model = load_weights(
         &snn_train::train::checkpoint_path(&estimator.run_dir, Which::Best),

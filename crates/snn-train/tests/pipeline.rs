@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use snn_train::evaluation::Deployed;
+use snn_train::deployment::Deployed;
 use snn_train::pipeline::{LoadedPipeline, Outcome, PipelineProgress, StageRecord};
 use snn_train::train::{EpochMetrics, Progress};
 
