@@ -26,6 +26,7 @@ use snn_infer::yaw::YawIntegrator;
 use crate::config::Resolved;
 use crate::deployment::{aligned_words, onboard_networks};
 use crate::error::{Error, Result};
+use crate::kernel::transpose;
 use crate::model::{HiddenLayer, Network, NeuronKind};
 
 /// Minimum length of the parity flight.
@@ -34,17 +35,6 @@ pub use snn_infer::profile::PARITY_TOLERANCE;
 
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().expect("f32 tensors")
-}
-
-/// `[rows, cols]` row-major → `[cols][rows]`.
-fn by_source(values: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let mut out = vec![0.0; values.len()];
-    for r in 0..rows {
-        for c in 0..cols {
-            out[c * rows + r] = values[r * cols + c];
-        }
-    }
-    out
 }
 
 fn channels(resolved: &Resolved, names: &[String], key: &str) -> Result<Vec<Channel>> {
@@ -74,8 +64,8 @@ pub fn network_spec(resolved: &Resolved, model: &Network) -> Result<NetworkSpec>
                 let (a_i, a_v, theta) = l.constants();
                 LayerSpec {
                     neurons: n,
-                    input_by_source: by_source(&host(l.input_weight.val()), n, fan_in),
-                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| by_source(&host(r.val()), n, n)),
+                    input_by_source: transpose(&host(l.input_weight.val()), n, fan_in),
+                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| transpose(&host(r.val()), n, n)),
                     current_leak: host(a_i),
                     voltage_leak: host(a_v),
                     threshold: host(theta),
@@ -85,8 +75,8 @@ pub fn network_spec(resolved: &Resolved, model: &Network) -> Result<NetworkSpec>
                 let [n, fan_in] = l.input_weight.val().dims();
                 LayerSpec {
                     neurons: n,
-                    input_by_source: by_source(&host(l.input_weight.val()), n, fan_in),
-                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| by_source(&host(r.val()), n, n)),
+                    input_by_source: transpose(&host(l.input_weight.val()), n, fan_in),
+                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| transpose(&host(r.val()), n, n)),
                     current_leak: Vec::new(),
                     voltage_leak: Vec::new(),
                     threshold: Vec::new(),
@@ -105,7 +95,7 @@ pub fn network_spec(resolved: &Resolved, model: &Network) -> Result<NetworkSpec>
         input_scale: data.input_scale.clone(),
         output_scale: data.target_scale.clone(),
         layers,
-        readout_by_source: by_source(&host(model.readout.val()), outputs, last),
+        readout_by_source: transpose(&host(model.readout.val()), outputs, last),
     })
 }
 

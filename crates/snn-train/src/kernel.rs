@@ -111,7 +111,7 @@ fn gemm_sum_outer(rows: usize, m: usize, n: usize, a: &[f32], b: &[f32], c: &mut
     }
 }
 
-fn transpose(matrix: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+pub fn transpose(matrix: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut out = vec![0.0; rows * cols];
     for r in 0..rows {
         for c in 0..cols {
