@@ -16,7 +16,7 @@ use snn_infer::profile::{Feed, Flight, NetworkProfile, profile_network, threshol
 use snn_infer::runtime::{EventSnn, LifVecs};
 use snn_infer::stack::StackConfig;
 use snn_train::deployment::{Deployed, aligned_words};
-use snn_train::onboard::{CascadeCost, Nanoseconds, STEPS, cascade_cost, parity_rows};
+use snn_train::lab::onboard::{CascadeCost, Nanoseconds, STEPS, cascade_cost, parity_rows};
 
 /// Repetitions; the fastest is reported (the least disturbed by the rest of the machine).
 const REPETITIONS: usize = 20;

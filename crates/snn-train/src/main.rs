@@ -260,8 +260,8 @@ struct PipelineBar {
     training: Bar,
 }
 
-impl snn_train::pipeline::PipelineProgress for PipelineBar {
-    fn stage(&self, name: &str, outcome: snn_train::pipeline::Outcome) {
+impl snn_train::lab::pipeline::PipelineProgress for PipelineBar {
+    fn stage(&self, name: &str, outcome: snn_train::lab::pipeline::Outcome) {
         say(&self.training.bar, format!("[{name}] {}", outcome.describe()));
     }
 
@@ -288,7 +288,7 @@ fn pipeline(
         let folder = std::path::absolute(&folder).map_err(|e| snn_train::error::Error::io(&folder, e))?;
         overrides.push(format!("real_logs={}", toml::Value::String(folder.to_string_lossy().into_owned())));
     }
-    let loaded = snn_train::pipeline::LoadedPipeline::load(config, &overrides)?;
+    let loaded = snn_train::lab::pipeline::LoadedPipeline::load(config, &overrides)?;
     let progress = PipelineBar {
         flights: ProgressBar::new(0).with_style(
             ProgressStyle::with_template("dataset [{bar:40}] {pos}/{len} flights ({eta} left)")
@@ -297,7 +297,7 @@ fn pipeline(
         ),
         training: Bar { bar: training_bar(), targets: Vec::new() },
     };
-    let summary = snn_train::pipeline::run(&loaded, &progress)?;
+    let summary = snn_train::lab::pipeline::run(&loaded, &progress)?;
     progress.training.bar.finish_and_clear();
     println!("{}", summary.tables);
     println!("report: {}", summary.report.display());

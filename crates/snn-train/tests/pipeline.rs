@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use snn_train::deployment::Deployed;
-use snn_train::pipeline::{LoadedPipeline, Outcome, PipelineProgress, StageRecord};
+use snn_train::lab::pipeline::{LoadedPipeline, Outcome, PipelineProgress, StageRecord};
 use snn_train::train::{EpochMetrics, Progress};
 
 fn repo() -> PathBuf {
@@ -124,7 +124,7 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     for name in ["est", "ctrl-pitch", "ctrl-yaw", "ctrl-pwm", "ann-est", "ann-ctrl-pitch", "ann-ctrl-yaw"] {
         let train = run.join("train").join(name);
         assert!(train.join("best.bin").is_file() && train.join("checkpoint.bin").is_file(), "{name}");
-        let best = snn_train::report::best_epoch(&train.join("metrics.csv")).unwrap();
+        let best = snn_train::lab::report::best_epoch(&train.join("metrics.csv")).unwrap();
         let rmse = &best.validation_rmse;
         assert!((1..=2).contains(&best.epoch) && !rmse.is_empty() && rmse.iter().all(|(_, v)| v.is_finite()), "{name}");
     }
@@ -136,17 +136,19 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         let artifact = deployed.artifact().unwrap();
         assert_eq!(artifact.estimator().unwrap().hidden_neurons(), 16);
         assert_eq!(artifact.controller().unwrap().hidden_neurons(), 8);
-        assert!(snn_train::onboard::parity_rows(&deployed, 1000).unwrap().len() > 1000);
+        assert!(snn_train::lab::onboard::parity_rows(&deployed, 1000).unwrap().len() > 1000);
         let summary = std::fs::read_to_string(run.join("artifacts").join(format!("{name}.export.txt"))).unwrap();
         assert!(summary.contains("onboard cascade"), "{summary}");
     }
     // The baseline and a cascade flying the same planned flight meet the same pilot: the same
     // references, the same robot at take-off.
     let dataset = datagen::dataset::DatasetConfig::load(&repo().join("configs/datagen.toml")).unwrap();
-    let entry = &snn_train::evaluation::entries("pitch_steps", 1, 10.0, 3.25, 5)[0];
+    let entry = &snn_train::lab::evaluation::entries("pitch_steps", 1, 10.0, 3.25, 5)[0];
     let snn = Deployed::load("snn-pitch", &run.join("artifacts/snn-pitch.snn")).unwrap();
-    let baseline = snn_train::evaluation::fly(&dataset, entry, snn_train::evaluation::Flyer::Baseline).unwrap();
-    let network = snn_train::evaluation::fly(&dataset, entry, snn_train::evaluation::Flyer::Network(&snn)).unwrap();
+    let baseline =
+        snn_train::lab::evaluation::fly(&dataset, entry, snn_train::lab::evaluation::Flyer::Baseline).unwrap();
+    let network =
+        snn_train::lab::evaluation::fly(&dataset, entry, snn_train::lab::evaluation::Flyer::Network(&snn)).unwrap();
     use datagen::log::Column;
     assert_eq!(baseline.labelled.get(Column::RefPitch), network.labelled.get(Column::RefPitch));
     assert_eq!(baseline.labelled.get(Column::TrueYaw).unwrap()[0], network.labelled.get(Column::TrueYaw).unwrap()[0]);
@@ -178,14 +180,14 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
 
     // Unchanged: everything is skipped.
     let loaded = LoadedPipeline::load(&config, &[]).unwrap();
-    let again = snn_train::pipeline::run(&loaded, &Quiet).unwrap();
+    let again = snn_train::lab::pipeline::run(&loaded, &Quiet).unwrap();
     assert!(again.stages.iter().all(|s| s.outcome == Outcome::Skipped), "{:?}", outcomes(&again.stages));
     assert_eq!(again.tables, report);
 
     // A stage interrupted after it started (no `.done`) is resumed with the same inputs,
     // and what depends on it stays valid.
     std::fs::remove_file(run.join("stages/train-est.done")).unwrap();
-    let resumed = snn_train::pipeline::run(&loaded, &Quiet).unwrap();
+    let resumed = snn_train::lab::pipeline::run(&loaded, &Quiet).unwrap();
     let touched: Vec<(String, Outcome)> =
         outcomes(&resumed.stages).into_iter().filter(|(_, o)| *o != Outcome::Skipped).collect();
     assert_eq!(touched, [("train-est".to_owned(), Outcome::Resumed)]);
@@ -193,14 +195,14 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     // A changed evaluation redoes the report only; a changed controller config its training,
     // its exports and the report.
     let loaded = LoadedPipeline::load(&config, &["evaluation.flight_s=16.0".into()]).unwrap();
-    let changed = snn_train::pipeline::run(&loaded, &Quiet).unwrap();
+    let changed = snn_train::lab::pipeline::run(&loaded, &Quiet).unwrap();
     let ran: Vec<String> =
         changed.stages.iter().filter(|s| s.outcome != Outcome::Skipped).map(|s| s.name.clone()).collect();
     assert_eq!(ran, ["report"]);
     let pitch = dir.join("ctrl-pitch.toml");
     let text = std::fs::read_to_string(&pitch).unwrap();
     std::fs::write(&pitch, format!("{text}[optimizer]\nlearning_rate = 2e-3\n")).unwrap();
-    let changed = snn_train::pipeline::run(&LoadedPipeline::load(&config, &[]).unwrap(), &Quiet).unwrap();
+    let changed = snn_train::lab::pipeline::run(&LoadedPipeline::load(&config, &[]).unwrap(), &Quiet).unwrap();
     let ran: Vec<String> =
         changed.stages.iter().filter(|s| s.outcome != Outcome::Skipped).map(|s| s.name.clone()).collect();
     assert_eq!(ran, ["train-ctrl-pitch", "export-snn-pitch", "report"]);

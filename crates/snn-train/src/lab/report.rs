@@ -9,10 +9,10 @@ use datagen::log::{Column, FlightLog};
 use snn_infer::angle::wrap_deg;
 
 use crate::error::{Error, Result};
-use crate::evaluation::{ClosedLoop, ClosedLoopRun, Stat, Table, rls_pitch};
 use crate::export::ExportReport;
-use crate::pipeline::{Report, StageRecord};
-use crate::plot::{self, BarPanel, Panel, Series};
+use crate::lab::evaluation::{ClosedLoop, ClosedLoopRun, Stat, Table, rls_pitch};
+use crate::lab::pipeline::{Report, StageRecord};
+use crate::lab::plot::{self, BarPanel, Panel, Series};
 
 /// The parity table of one export.
 pub fn parity_markdown(report: &ExportReport) -> String {
@@ -308,7 +308,7 @@ pub fn write(
         .iter()
         .flat_map(|c| c.runtimes.iter().map(|r| (r.runtime.to_owned(), r.ns_per_step as f64)))
         .collect();
-    let kind = |c: &crate::onboard::CascadeCost| if c.spiking { "SNN" } else { "ANN" }.to_owned();
+    let kind = |c: &crate::lab::onboard::CascadeCost| if c.spiking { "SNN" } else { "ANN" }.to_owned();
     plot::bars(
         &dir.join("cost.png"),
         &[

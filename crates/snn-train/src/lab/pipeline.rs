@@ -23,8 +23,8 @@ use sha2::{Digest, Sha256};
 use crate::config::{Resolved, TrainConfig};
 use crate::deployment::Deployed;
 use crate::error::{Error, Result};
-use crate::evaluation::{self, EvaluationConfig, Instances, Segments};
 use crate::export::PARITY_STEPS;
+use crate::lab::evaluation::{self, EvaluationConfig, Instances, Segments};
 use crate::train::{Progress, Which};
 
 /// A pipeline config (`configs/pipeline-quick.toml`); paths relative to its folder.
@@ -376,7 +376,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                     Some(&parity_flight),
                     &stack,
                 )?;
-                let text = crate::report::parity_markdown(&report);
+                let text = crate::lab::report::parity_markdown(&report);
                 if !report.passes() {
                     return Err(Error::file(
                         &artifact,
@@ -415,7 +415,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
             None => Vec::new(),
         };
         let report = evaluate(pipeline, &dataset_config, &data_dir, &deployed, &trained, &real_logs, &artifacts_dir)?;
-        crate::report::write(&report_dir, &report, &stage_records, stack.sample_period_s(), &stack)
+        crate::lab::report::write(&report_dir, &report, &stage_records, stack.sample_period_s(), &stack)
     })?;
     let text = std::fs::read_to_string(&report_path).map_err(|e| Error::io(&report_path, e))?;
     Ok(PipelineSummary { out: out.clone(), report: report_path, tables: text, stages: records })
@@ -456,7 +456,7 @@ fn parity_log(config: &ResolvedConfig) -> Result<FlightLog> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainingResult {
     pub network: String,
-    pub best: crate::report::BestEpoch,
+    pub best: crate::lab::report::BestEpoch,
 }
 
 /// A held-out flight with cascades' outputs on it (for the plots).
@@ -477,7 +477,7 @@ pub struct Report {
     pub closed_loop: evaluation::ClosedLoopEvaluation,
     pub hover: Vec<evaluation::HoverDrift>,
     pub sweep: Vec<evaluation::SweepPoint>,
-    pub costs: Vec<crate::onboard::CascadeCost>,
+    pub costs: Vec<crate::lab::onboard::CascadeCost>,
     /// A held-out flight with the pitch-offset cascades' outputs on it.
     pub example: Option<Example>,
     pub dataset_minutes: f64,
@@ -524,7 +524,7 @@ fn evaluate(
         sweepers.push(("SNN CPG-agnostic", pwm));
     }
     let sweep = evaluation::frequency_sweep(dataset, evaluation, &sweepers, segments)?;
-    let costs = deployed.iter().map(|d| crate::onboard::cascade_cost(d, stack, 5)).collect::<Result<Vec<_>>>()?;
+    let costs = deployed.iter().map(|d| crate::lab::onboard::cascade_cost(d, stack, 5)).collect::<Result<Vec<_>>>()?;
 
     let example = test.iter().find(|(_, log)| log.get(datagen::log::Column::RefPitch).is_some()).map(|(name, log)| {
         let outputs = kinds
@@ -536,7 +536,7 @@ fn evaluate(
     let training = trained
         .iter()
         .map(|t| {
-            let best = crate::report::best_epoch(&t.resolved.run_dir.join("metrics.csv"))?;
+            let best = crate::lab::report::best_epoch(&t.resolved.run_dir.join("metrics.csv"))?;
             Ok(TrainingResult { network: t.resolved.config.name.clone(), best })
         })
         .collect::<Result<Vec<_>>>()?;

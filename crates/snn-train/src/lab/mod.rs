@@ -1,0 +1,16 @@
+//! The lab: the application that runs experiments with the training library — one
+//! command (`snn-train pipeline`) from flight data to a validated onboard controller.
+//! [`pipeline`] generates the dataset, trains the networks and exports the cascades (all
+//! through the library), then [`evaluation`] flies the exported artifacts through
+//! snn-infer's runtimes — offline over held-out flights and real logs, closed loop in the
+//! simulator against the baseline stack — [`onboard`] measures their per-step cost and
+//! footprint on this host, and [`report`] writes the tables and the [`plot`]s.
+//!
+//! The lab uses the library and never the other way round: nothing outside `lab` imports
+//! from it.
+
+pub mod evaluation;
+pub mod onboard;
+pub mod pipeline;
+pub mod plot;
+pub mod report;
