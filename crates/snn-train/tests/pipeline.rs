@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use snn_train::deployment::Deployed;
+use snn_train::lab::evaluation::closed_loop::{Flyer, entries, fly};
 use snn_train::lab::pipeline::{LoadedPipeline, Outcome, PipelineProgress, StageRecord};
 use snn_train::train::{EpochMetrics, Progress};
 
@@ -143,12 +144,10 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     // The baseline and a cascade flying the same planned flight meet the same pilot: the same
     // references, the same robot at take-off.
     let dataset = datagen::dataset::DatasetConfig::load(&repo().join("configs/datagen.toml")).unwrap();
-    let entry = &snn_train::lab::evaluation::entries("pitch_steps", 1, 10.0, 3.25, 5)[0];
+    let entry = &entries("pitch_steps", 1, 10.0, 3.25, 5)[0];
     let snn = Deployed::load("snn-pitch", &run.join("artifacts/snn-pitch.snn")).unwrap();
-    let baseline =
-        snn_train::lab::evaluation::fly(&dataset, entry, snn_train::lab::evaluation::Flyer::Baseline).unwrap();
-    let network =
-        snn_train::lab::evaluation::fly(&dataset, entry, snn_train::lab::evaluation::Flyer::Network(&snn)).unwrap();
+    let baseline = fly(&dataset, entry, Flyer::Baseline).unwrap();
+    let network = fly(&dataset, entry, Flyer::Network(&snn)).unwrap();
     use datagen::log::Column;
     assert_eq!(baseline.labelled.get(Column::RefPitch), network.labelled.get(Column::RefPitch));
     assert_eq!(baseline.labelled.get(Column::TrueYaw).unwrap()[0], network.labelled.get(Column::TrueYaw).unwrap()[0]);

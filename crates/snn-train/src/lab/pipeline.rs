@@ -24,7 +24,13 @@ use crate::config::{Resolved, TrainConfig};
 use crate::deployment::Deployed;
 use crate::error::{Error, Result};
 use crate::export::PARITY_STEPS;
-use crate::lab::evaluation::{self, EvaluationConfig, Instances, Segments};
+use crate::lab::evaluation::EvaluationConfig;
+use crate::lab::evaluation::closed_loop::{ClosedLoopEvaluation, closed_loop_evaluation, entries};
+use crate::lab::evaluation::hover::{HoverDrift, hover};
+use crate::lab::evaluation::metrics::{Outputs, Segments};
+use crate::lab::evaluation::offline::{offline_table, real_log_table, run_offline};
+use crate::lab::evaluation::sweep::{SweepPoint, frequency_sweep};
+use crate::lab::evaluation::tables::{Instances, Table};
 use crate::train::{Progress, Which};
 
 /// A pipeline config (`configs/pipeline-quick.toml`); paths relative to its folder.
@@ -448,7 +454,7 @@ fn parity_log(config: &ResolvedConfig) -> Result<FlightLog> {
             )
         })?;
     let duration_s = d.parked_s + (PARITY_STEPS as f32 + 500.0) * config.stack.sample_period_s();
-    let entry = &evaluation::entries(&scenario.name, 1, duration_s, d.frequency.nominal_hz, d.seed ^ 0x9a41_7e57)[0];
+    let entry = &entries(&scenario.name, 1, duration_s, d.frequency.nominal_hz, d.seed ^ 0x9a41_7e57)[0];
     Ok(datagen::dataset::generate_flight(config, entry))
 }
 
@@ -464,7 +470,7 @@ pub struct TrainingResult {
 pub struct Example {
     pub flight: String,
     pub log: FlightLog,
-    pub outputs: Vec<(String, evaluation::Outputs)>,
+    pub outputs: Vec<(String, Outputs)>,
 }
 
 /// Everything the report shows.
@@ -472,11 +478,11 @@ pub struct Example {
 pub struct Report {
     pub training: Vec<TrainingResult>,
     pub parity: Vec<(String, String)>,
-    pub offline: evaluation::Table,
-    pub real: Option<evaluation::Table>,
-    pub closed_loop: evaluation::ClosedLoopEvaluation,
-    pub hover: Vec<evaluation::HoverDrift>,
-    pub sweep: Vec<evaluation::SweepPoint>,
+    pub offline: Table,
+    pub real: Option<Table>,
+    pub closed_loop: ClosedLoopEvaluation,
+    pub hover: Vec<HoverDrift>,
+    pub sweep: Vec<SweepPoint>,
     pub costs: Vec<crate::lab::onboard::CascadeCost>,
     /// A held-out flight with the pitch-offset cascades' outputs on it.
     pub example: Option<Example>,
@@ -511,26 +517,22 @@ fn evaluate(
         .filter(|f| f.split == Split::Test)
         .map(|f| Ok((f.file.clone(), FlightLog::read(&data_dir.join(&f.file))?)))
         .collect::<Result<_>>()?;
-    let offline = evaluation::offline_table(&kinds, &test, stack, segments)?;
+    let offline = offline_table(&kinds, &test, stack, segments)?;
     let estimators: Vec<(&str, &Deployed)> = kinds.iter().map(|(n, i)| (*n, i.pitch)).collect();
-    let real = (!real_logs.is_empty())
-        .then(|| evaluation::real_log_table(&estimators, real_logs, stack, segments))
-        .transpose()?;
-    let closed_loop = evaluation::closed_loop_evaluation(dataset, evaluation, &kinds, segments)?;
+    let real = (!real_logs.is_empty()).then(|| real_log_table(&estimators, real_logs, stack, segments)).transpose()?;
+    let closed_loop = closed_loop_evaluation(dataset, evaluation, &kinds, segments)?;
     let yaw_networks: Vec<(&str, &Deployed)> = kinds.iter().filter_map(|(n, i)| i.yaw.map(|d| (*n, d))).collect();
-    let hover = evaluation::hover(dataset, evaluation, &yaw_networks)?;
+    let hover = hover(dataset, evaluation, &yaw_networks)?;
     let mut sweepers = vec![("SNN CPG-aware", snn)];
     if let Some(pwm) = get("snn-pwm") {
         sweepers.push(("SNN CPG-agnostic", pwm));
     }
-    let sweep = evaluation::frequency_sweep(dataset, evaluation, &sweepers, segments)?;
+    let sweep = frequency_sweep(dataset, evaluation, &sweepers, segments)?;
     let costs = deployed.iter().map(|d| crate::lab::onboard::cascade_cost(d, stack, 5)).collect::<Result<Vec<_>>>()?;
 
     let example = test.iter().find(|(_, log)| log.get(datagen::log::Column::RefPitch).is_some()).map(|(name, log)| {
-        let outputs = kinds
-            .iter()
-            .map(|(n, i)| Ok((n.to_string(), evaluation::run_offline(i.pitch, log, dt)?)))
-            .collect::<Result<Vec<_>>>();
+        let outputs =
+            kinds.iter().map(|(n, i)| Ok((n.to_string(), run_offline(i.pitch, log, dt)?))).collect::<Result<Vec<_>>>();
         outputs.map(|outputs| Example { flight: name.clone(), log: log.clone(), outputs })
     });
     let training = trained

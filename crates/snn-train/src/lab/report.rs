@@ -10,7 +10,9 @@ use snn_infer::angle::wrap_deg;
 
 use crate::error::{Error, Result};
 use crate::export::ExportReport;
-use crate::lab::evaluation::{ClosedLoop, ClosedLoopRun, Stat, Table, rls_pitch};
+use crate::lab::evaluation::closed_loop::{ClosedLoop, ClosedLoopRun};
+use crate::lab::evaluation::metrics::{Stat, rls_pitch};
+use crate::lab::evaluation::tables::Table;
 use crate::lab::pipeline::{Report, StageRecord};
 use crate::lab::plot::{self, BarPanel, Panel, Series};
 

@@ -1,0 +1,220 @@
+//! What is scored and how: the signals of Table 1, their per-row errors against a log's
+//! labels, and segment-level RMSEs collected over flights.
+
+use datagen::log::{Column, FlightLog};
+use serde::{Deserialize, Serialize};
+use snn_infer::angle::wrap_deg;
+use snn_infer::flight::Command;
+use snn_infer::stack::StackConfig;
+
+use super::EvaluationConfig;
+
+/// Mean and standard deviation of segment RMSEs, degrees (deg/s for rates).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Stat {
+    pub mean: f64,
+    pub std: f64,
+    pub segments: usize,
+}
+
+impl Stat {
+    /// `None` without segments.
+    pub fn of(values: &[f64]) -> Option<Stat> {
+        if values.is_empty() {
+            return None;
+        }
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let variance = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+        Some(Stat { mean, std: variance.sqrt(), segments: values.len() })
+    }
+}
+
+/// RMSE of each segment of `segment_steps` rows of `errors` from row `start`; non-finite
+/// entries are unscored, and a segment with fewer than half its rows scored is dropped.
+pub fn segment_rmse(errors: &[f32], start: usize, segment_steps: usize) -> Vec<f64> {
+    let segment_steps = segment_steps.max(1);
+    errors[start.min(errors.len())..]
+        .chunks(segment_steps)
+        .filter_map(|segment| {
+            let scored: Vec<f64> = segment.iter().filter(|e| e.is_finite()).map(|e| f64::from(*e).powi(2)).collect();
+            (2 * scored.len() >= segment_steps).then(|| (scored.iter().sum::<f64>() / scored.len() as f64).sqrt())
+        })
+        .collect()
+}
+
+/// What is scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Signal {
+    PitchRaw,
+    PitchRls,
+    Roll,
+    Yaw,
+    PitchTracking,
+    YawTracking,
+    PitchOffset,
+    YawOffset,
+}
+
+impl Signal {
+    pub fn task(self) -> &'static str {
+        match self {
+            Signal::PitchRaw | Signal::PitchRls | Signal::Roll | Signal::Yaw => "Estimation",
+            _ => "Control",
+        }
+    }
+
+    pub fn label(self) -> &'static str {
+        match self {
+            Signal::PitchRaw => "Pitch (raw)",
+            Signal::PitchRls => "Pitch (RLS-filtered)",
+            Signal::Roll => "Roll",
+            Signal::Yaw => "Yaw (from yaw rate)",
+            Signal::PitchTracking => "Pitch tracking",
+            Signal::YawTracking => "Yaw tracking",
+            Signal::PitchOffset => "Pitch offset",
+            Signal::YawOffset => "Yaw offset",
+        }
+    }
+
+    pub(super) const ESTIMATION: [Signal; 4] = [Signal::PitchRaw, Signal::PitchRls, Signal::Roll, Signal::Yaw];
+}
+
+/// The RLS wingbeat mean of a pitch series, as the baseline filters the pitch it tracks
+/// (the regressor phase runs on across logged gaps).
+pub fn rls_pitch(stack: &StackConfig, pitch_deg: &[f32], gap_steps: &[u32]) -> Vec<f32> {
+    let mut slow = stack.slow_attitude([0.0, pitch_deg.first().copied().unwrap_or(0.0), 0.0]);
+    pitch_deg
+        .iter()
+        .zip(gap_steps)
+        .map(|(p, gap)| {
+            slow.advance(*gap);
+            slow.update([0.0, *p, 0.0]).pitch_deg
+        })
+        .collect()
+}
+
+/// A network's (or the baseline's) estimates and commands over a flight, row by row.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Outputs {
+    pub attitude_deg: Vec<[f32; 3]>,
+    pub commands: Vec<Command>,
+}
+
+impl Outputs {
+    fn offset(&self, signal: Signal) -> Vec<f32> {
+        self.commands
+            .iter()
+            .map(|c| match (c, signal) {
+                (Command::Offsets(o), Signal::PitchOffset) => o.pitch_deg,
+                (Command::Offsets(o), Signal::YawOffset) => o.yaw_deg,
+                _ => f32::NAN,
+            })
+            .collect()
+    }
+}
+
+/// Per-row error of `signal` for `outputs` against the labels of `log` (Madgwick
+/// attitude, PID offsets, references); `None` when the log or the outputs lack it.
+pub fn errors(signal: Signal, outputs: &Outputs, log: &FlightLog, stack: &StackConfig) -> Option<Vec<f32>> {
+    let gaps = log.gap_steps();
+    let column = |c: Column| log.get(c);
+    let estimated = |axis: usize| outputs.attitude_deg.iter().map(|a| a[axis]).collect::<Vec<f32>>();
+    let difference = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x - y).collect::<Vec<f32>>();
+    match signal {
+        Signal::PitchRaw => Some(difference(&estimated(1), column(Column::Pitch)?)),
+        Signal::Roll => Some(difference(&estimated(0), column(Column::Roll)?)),
+        Signal::PitchRls => {
+            Some(difference(&rls_pitch(stack, &estimated(1), &gaps), &rls_pitch(stack, column(Column::Pitch)?, &gaps)))
+        }
+        Signal::Yaw => {
+            // Both yaws relative to the first row: the reconstructed yaw starts from 0.
+            let (estimate, reference) = (estimated(2), column(Column::Yaw)?);
+            let (e0, r0) = (*estimate.first()?, *reference.first()?);
+            Some(estimate.iter().zip(reference).map(|(e, r)| wrap_deg((e - e0) - (r - r0))).collect())
+        }
+        Signal::PitchOffset | Signal::YawOffset => {
+            let wanted = if signal == Signal::PitchOffset { Column::OffsetPitch } else { Column::OffsetYaw };
+            let offsets = outputs.offset(signal);
+            offsets.iter().any(|o| o.is_finite()).then_some(())?;
+            Some(difference(&offsets, column(wanted)?))
+        }
+        Signal::PitchTracking => {
+            let slow = rls_pitch(stack, column(Column::Pitch)?, &gaps);
+            Some(difference(&slow, column(Column::RefPitch)?))
+        }
+        Signal::YawTracking => {
+            Some(column(Column::Yaw)?.iter().zip(column(Column::RefYaw)?).map(|(y, r)| wrap_deg(y - r)).collect())
+        }
+    }
+}
+
+/// Segment RMSEs collected per signal over several flights.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Scores {
+    segments: Vec<(Signal, Vec<f64>)>,
+}
+
+impl Scores {
+    pub fn add(&mut self, signal: Signal, segment_rmses: Vec<f64>) {
+        match self.segments.iter_mut().find(|(s, _)| *s == signal) {
+            Some((_, all)) => all.extend(segment_rmses),
+            None => self.segments.push((signal, segment_rmses)),
+        }
+    }
+
+    /// Scores `signals` of one flight.
+    pub fn score(
+        &mut self,
+        signals: &[Signal],
+        outputs: &Outputs,
+        log: &FlightLog,
+        stack: &StackConfig,
+        segments: Segments,
+    ) {
+        for &signal in signals {
+            if let Some(errors) = errors(signal, outputs, log, stack) {
+                self.add(signal, segment_rmse(&errors, segments.start, segments.steps));
+            }
+        }
+    }
+
+    pub fn stat(&self, signal: Signal) -> Option<Stat> {
+        self.segments.iter().find(|(s, _)| *s == signal).and_then(|(_, v)| Stat::of(v))
+    }
+}
+
+/// Where scoring starts and how long a segment is, in rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Segments {
+    pub start: usize,
+    pub steps: usize,
+}
+
+impl Segments {
+    pub fn new(config: &EvaluationConfig, sample_period_s: f32) -> Segments {
+        Segments {
+            start: (config.warmup_s / sample_period_s).round() as usize,
+            steps: (config.segment_s / sample_period_s).round() as usize,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segment_rmse_by_hand() {
+        // From row 1 in threes: [3, 4, NaN] → √12.5 (two of three scored), [NaN, NaN, 1] →
+        // one of three, dropped; [2, 2] → 2.
+        let errors = [9.0, 3.0, 4.0, f32::NAN, f32::NAN, f32::NAN, 1.0, 2.0, 2.0];
+        let rmse = segment_rmse(&errors, 1, 3);
+        assert_eq!(rmse.len(), 2);
+        assert!((rmse[0] - 12.5_f64.sqrt()).abs() < 1e-12);
+        assert!((rmse[1] - 2.0).abs() < 1e-12);
+        let stat = Stat::of(&[1.0, 3.0]).unwrap();
+        assert_eq!((stat.mean, stat.std, stat.segments), (2.0, 1.0, 2));
+        assert!(Stat::of(&[]).is_none());
+    }
+}
