@@ -261,7 +261,7 @@ struct PipelineBar {
 }
 
 impl snn_train::lab::pipeline::PipelineProgress for PipelineBar {
-    fn stage(&self, name: &str, outcome: snn_train::lab::pipeline::Outcome) {
+    fn stage(&self, name: &str, outcome: snn_train::lab::stage::Outcome) {
         say(&self.training.bar, format!("[{name}] {}", outcome.describe()));
     }
 

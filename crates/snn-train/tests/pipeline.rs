@@ -8,7 +8,8 @@ use std::process::Command;
 
 use snn_train::deployment::Deployed;
 use snn_train::lab::evaluation::closed_loop::{Flyer, entries, fly};
-use snn_train::lab::pipeline::{LoadedPipeline, Outcome, PipelineProgress, StageRecord};
+use snn_train::lab::pipeline::{LoadedPipeline, PipelineProgress};
+use snn_train::lab::stage::{Outcome, StageRecord};
 use snn_train::train::{EpochMetrics, Progress};
 
 fn repo() -> PathBuf {

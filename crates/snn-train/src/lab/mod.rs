@@ -14,3 +14,4 @@ pub mod onboard;
 pub mod pipeline;
 pub mod plot;
 pub mod report;
+pub mod stage;

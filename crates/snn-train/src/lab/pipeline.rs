@@ -25,12 +25,14 @@ use crate::deployment::Deployed;
 use crate::error::{Error, Result};
 use crate::export::PARITY_STEPS;
 use crate::lab::evaluation::EvaluationConfig;
-use crate::lab::evaluation::closed_loop::{ClosedLoopEvaluation, closed_loop_evaluation, entries};
-use crate::lab::evaluation::hover::{HoverDrift, hover};
-use crate::lab::evaluation::metrics::{Outputs, Segments};
+use crate::lab::evaluation::closed_loop::{closed_loop_evaluation, entries};
+use crate::lab::evaluation::hover::hover;
+use crate::lab::evaluation::metrics::Segments;
 use crate::lab::evaluation::offline::{offline_table, real_log_table, run_offline};
-use crate::lab::evaluation::sweep::{SweepPoint, frequency_sweep};
-use crate::lab::evaluation::tables::{Instances, Table};
+use crate::lab::evaluation::sweep::frequency_sweep;
+use crate::lab::evaluation::tables::Instances;
+use crate::lab::report::{Example, Report, TrainingResult};
+use crate::lab::stage::{Outcome, StageRecord};
 use crate::train::{Progress, Which};
 
 /// A pipeline config (`configs/pipeline-quick.toml`); paths relative to its folder.
@@ -87,35 +89,6 @@ pub fn hash(parts: &[&[u8]]) -> String {
         hasher.update(part);
     }
     hasher.finalize().iter().map(|b| format!("{b:02x}")).collect()
-}
-
-/// What a stage did in this run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Outcome {
-    /// Inputs unchanged since it last finished.
-    Skipped,
-    /// Interrupted earlier with the same inputs; finished now.
-    Resumed,
-    /// Run from scratch (first run, or its inputs changed).
-    Ran,
-}
-
-impl Outcome {
-    pub fn describe(self) -> &'static str {
-        match self {
-            Outcome::Skipped => "unchanged, skipped",
-            Outcome::Resumed => "resumed",
-            Outcome::Ran => "ran",
-        }
-    }
-}
-
-/// One stage of a run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StageRecord {
-    pub name: String,
-    pub outcome: Outcome,
-    pub wall_s: f64,
 }
 
 /// What a pipeline run reports while it works.
@@ -456,37 +429,6 @@ fn parity_log(config: &ResolvedConfig) -> Result<FlightLog> {
     let duration_s = d.parked_s + (PARITY_STEPS as f32 + 500.0) * config.stack.sample_period_s();
     let entry = &entries(&scenario.name, 1, duration_s, d.frequency.nominal_hz, d.seed ^ 0x9a41_7e57)[0];
     Ok(datagen::dataset::generate_flight(config, entry))
-}
-
-/// A trained network's best epoch.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrainingResult {
-    pub network: String,
-    pub best: crate::lab::report::BestEpoch,
-}
-
-/// A held-out flight with cascades' outputs on it (for the plots).
-#[derive(Debug, Clone)]
-pub struct Example {
-    pub flight: String,
-    pub log: FlightLog,
-    pub outputs: Vec<(String, Outputs)>,
-}
-
-/// Everything the report shows.
-#[derive(Debug, Clone)]
-pub struct Report {
-    pub training: Vec<TrainingResult>,
-    pub parity: Vec<(String, String)>,
-    pub offline: Table,
-    pub real: Option<Table>,
-    pub closed_loop: ClosedLoopEvaluation,
-    pub hover: Vec<HoverDrift>,
-    pub sweep: Vec<SweepPoint>,
-    pub costs: Vec<crate::lab::onboard::CascadeCost>,
-    /// A held-out flight with the pitch-offset cascades' outputs on it.
-    pub example: Option<Example>,
-    pub dataset_minutes: f64,
 }
 
 fn evaluate(

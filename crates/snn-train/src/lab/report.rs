@@ -10,11 +10,45 @@ use snn_infer::angle::wrap_deg;
 
 use crate::error::{Error, Result};
 use crate::export::ExportReport;
-use crate::lab::evaluation::closed_loop::{ClosedLoop, ClosedLoopRun};
-use crate::lab::evaluation::metrics::{Stat, rls_pitch};
+use crate::lab::evaluation::closed_loop::{ClosedLoop, ClosedLoopEvaluation, ClosedLoopRun};
+use crate::lab::evaluation::hover::HoverDrift;
+use crate::lab::evaluation::metrics::{Outputs, Stat, rls_pitch};
+use crate::lab::evaluation::sweep::SweepPoint;
 use crate::lab::evaluation::tables::Table;
-use crate::lab::pipeline::{Report, StageRecord};
+use crate::lab::onboard::CascadeCost;
 use crate::lab::plot::{self, BarPanel, Panel, Series};
+use crate::lab::stage::StageRecord;
+
+/// A trained network's best epoch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainingResult {
+    pub network: String,
+    pub best: BestEpoch,
+}
+
+/// A held-out flight with cascades' outputs on it (for the plots).
+#[derive(Debug, Clone)]
+pub struct Example {
+    pub flight: String,
+    pub log: FlightLog,
+    pub outputs: Vec<(String, Outputs)>,
+}
+
+/// Everything the report shows.
+#[derive(Debug, Clone)]
+pub struct Report {
+    pub training: Vec<TrainingResult>,
+    pub parity: Vec<(String, String)>,
+    pub offline: Table,
+    pub real: Option<Table>,
+    pub closed_loop: ClosedLoopEvaluation,
+    pub hover: Vec<HoverDrift>,
+    pub sweep: Vec<SweepPoint>,
+    pub costs: Vec<CascadeCost>,
+    /// A held-out flight with the pitch-offset cascades' outputs on it.
+    pub example: Option<Example>,
+    pub dataset_minutes: f64,
+}
 
 /// The parity table of one export.
 pub fn parity_markdown(report: &ExportReport) -> String {
@@ -310,7 +344,7 @@ pub fn write(
         .iter()
         .flat_map(|c| c.runtimes.iter().map(|r| (r.runtime.to_owned(), r.ns_per_step as f64)))
         .collect();
-    let kind = |c: &crate::lab::onboard::CascadeCost| if c.spiking { "SNN" } else { "ANN" }.to_owned();
+    let kind = |c: &CascadeCost| if c.spiking { "SNN" } else { "ANN" }.to_owned();
     plot::bars(
         &dir.join("cost.png"),
         &[
