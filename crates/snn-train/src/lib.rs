@@ -1,4 +1,20 @@
 //! Spiking networks for flight control, trained by backpropagation through time.
+//!
+//! Two halves:
+//!
+//! - **The training library**: the networks ([`model`], their neurons in [`neuron`]),
+//!   the fused recurrent kernels they run on ([`kernel`], wrapped as autodiff operations
+//!   in [`fused`]), the windows they learn from ([`dataset`]), the loss ([`loss`]),
+//!   training by BPTT with its checkpoints ([`train`]) and run configs ([`config`]),
+//!   export to the snn-infer artifact with its parity proof ([`export`]), and a cascade as
+//!   deployed ([`deployment`]: an exported artifact loaded and checked, and the one
+//!   constructor of its onboard networks).
+//! - **The lab** ([`lab`]): the application that runs experiments with the library — the
+//!   `snn-train pipeline` from flight data to a validated onboard controller, the
+//!   evaluation of the exported artifacts, their onboard cost, and the report with its
+//!   plots. The lab uses the library; the library never uses the lab.
+//!
+//! The `snn-train` binary (`src/main.rs`) is a thin CLI over both.
 
 /// Keeps freed large buffers in the heap for reuse. A training step allocates and frees
 /// dozens of sequence-sized buffers (~50 MB at B = 32, T = 2500); above glibc's mmap

@@ -4,10 +4,11 @@
 //! through the library), then [`evaluation`] flies the exported artifacts through
 //! snn-infer's runtimes — offline over held-out flights and real logs, closed loop in the
 //! simulator against the baseline stack — [`onboard`] measures their per-step cost and
-//! footprint on this host, and [`report`] writes the tables and the [`plot`]s.
+//! footprint on this host, and [`report`] writes the tables and the [`plot`]s ([`stage`]:
+//! what each stage of the run did, for the pipeline and its report).
 //!
-//! The lab uses the library and never the other way round: nothing outside `lab` imports
-//! from it.
+//! The lab uses the training library and never the other way round: no library module
+//! imports from `lab` (the CLI, `src/main.rs`, calls both).
 
 pub mod evaluation;
 pub mod onboard;
