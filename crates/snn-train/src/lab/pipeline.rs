@@ -21,9 +21,18 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::config::{Resolved, TrainConfig};
+use crate::deployment::Deployed;
 use crate::error::{Error, Result};
-use crate::evaluation::{self, Deployed, EvaluationConfig, Instances, Segments};
 use crate::export::PARITY_STEPS;
+use crate::lab::evaluation::EvaluationConfig;
+use crate::lab::evaluation::closed_loop::{closed_loop_evaluation, entries};
+use crate::lab::evaluation::hover::hover;
+use crate::lab::evaluation::metrics::Segments;
+use crate::lab::evaluation::offline::{offline_table, real_log_table, run_offline};
+use crate::lab::evaluation::sweep::frequency_sweep;
+use crate::lab::evaluation::tables::Instances;
+use crate::lab::report::{Example, Report, TrainingResult};
+use crate::lab::stage::{Outcome, StageRecord};
 use crate::train::{Progress, Which};
 
 /// A pipeline config (`configs/pipeline-quick.toml`); paths relative to its folder.
@@ -80,35 +89,6 @@ pub fn hash(parts: &[&[u8]]) -> String {
         hasher.update(part);
     }
     hasher.finalize().iter().map(|b| format!("{b:02x}")).collect()
-}
-
-/// What a stage did in this run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Outcome {
-    /// Inputs unchanged since it last finished.
-    Skipped,
-    /// Interrupted earlier with the same inputs; finished now.
-    Resumed,
-    /// Run from scratch (first run, or its inputs changed).
-    Ran,
-}
-
-impl Outcome {
-    pub fn describe(self) -> &'static str {
-        match self {
-            Outcome::Skipped => "unchanged, skipped",
-            Outcome::Resumed => "resumed",
-            Outcome::Ran => "ran",
-        }
-    }
-}
-
-/// One stage of a run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StageRecord {
-    pub name: String,
-    pub outcome: Outcome,
-    pub wall_s: f64,
 }
 
 /// What a pipeline run reports while it works.
@@ -375,7 +355,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                     Some(&parity_flight),
                     &stack,
                 )?;
-                let text = crate::report::parity_markdown(&report);
+                let text = crate::lab::report::parity_markdown(&report);
                 if !report.passes() {
                     return Err(Error::file(
                         &artifact,
@@ -414,7 +394,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
             None => Vec::new(),
         };
         let report = evaluate(pipeline, &dataset_config, &data_dir, &deployed, &trained, &real_logs, &artifacts_dir)?;
-        crate::report::write(&report_dir, &report, &stage_records, stack.sample_period_s(), &stack)
+        crate::lab::report::write(&report_dir, &report, &stage_records, stack.sample_period_s(), &stack)
     })?;
     let text = std::fs::read_to_string(&report_path).map_err(|e| Error::io(&report_path, e))?;
     Ok(PipelineSummary { out: out.clone(), report: report_path, tables: text, stages: records })
@@ -447,39 +427,8 @@ fn parity_log(config: &ResolvedConfig) -> Result<FlightLog> {
             )
         })?;
     let duration_s = d.parked_s + (PARITY_STEPS as f32 + 500.0) * config.stack.sample_period_s();
-    let entry = &evaluation::entries(&scenario.name, 1, duration_s, d.frequency.nominal_hz, d.seed ^ 0x9a41_7e57)[0];
+    let entry = &entries(&scenario.name, 1, duration_s, d.frequency.nominal_hz, d.seed ^ 0x9a41_7e57)[0];
     Ok(datagen::dataset::generate_flight(config, entry))
-}
-
-/// A trained network's best epoch.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrainingResult {
-    pub network: String,
-    pub best: crate::report::BestEpoch,
-}
-
-/// A held-out flight with cascades' outputs on it (for the plots).
-#[derive(Debug, Clone)]
-pub struct Example {
-    pub flight: String,
-    pub log: FlightLog,
-    pub outputs: Vec<(String, evaluation::Outputs)>,
-}
-
-/// Everything the report shows.
-#[derive(Debug, Clone)]
-pub struct Report {
-    pub training: Vec<TrainingResult>,
-    pub parity: Vec<(String, String)>,
-    pub offline: evaluation::Table,
-    pub real: Option<evaluation::Table>,
-    pub closed_loop: evaluation::ClosedLoopEvaluation,
-    pub hover: Vec<evaluation::HoverDrift>,
-    pub sweep: Vec<evaluation::SweepPoint>,
-    pub costs: Vec<crate::onboard::CascadeCost>,
-    /// A held-out flight with the pitch-offset cascades' outputs on it.
-    pub example: Option<Example>,
-    pub dataset_minutes: f64,
 }
 
 fn evaluate(
@@ -510,32 +459,28 @@ fn evaluate(
         .filter(|f| f.split == Split::Test)
         .map(|f| Ok((f.file.clone(), FlightLog::read(&data_dir.join(&f.file))?)))
         .collect::<Result<_>>()?;
-    let offline = evaluation::offline_table(&kinds, &test, stack, segments)?;
+    let offline = offline_table(&kinds, &test, stack, segments)?;
     let estimators: Vec<(&str, &Deployed)> = kinds.iter().map(|(n, i)| (*n, i.pitch)).collect();
-    let real = (!real_logs.is_empty())
-        .then(|| evaluation::real_log_table(&estimators, real_logs, stack, segments))
-        .transpose()?;
-    let closed_loop = evaluation::closed_loop_evaluation(dataset, evaluation, &kinds, segments)?;
+    let real = (!real_logs.is_empty()).then(|| real_log_table(&estimators, real_logs, stack, segments)).transpose()?;
+    let closed_loop = closed_loop_evaluation(dataset, evaluation, &kinds, segments)?;
     let yaw_networks: Vec<(&str, &Deployed)> = kinds.iter().filter_map(|(n, i)| i.yaw.map(|d| (*n, d))).collect();
-    let hover = evaluation::hover(dataset, evaluation, &yaw_networks)?;
+    let hover = hover(dataset, evaluation, &yaw_networks)?;
     let mut sweepers = vec![("SNN CPG-aware", snn)];
     if let Some(pwm) = get("snn-pwm") {
         sweepers.push(("SNN CPG-agnostic", pwm));
     }
-    let sweep = evaluation::frequency_sweep(dataset, evaluation, &sweepers, segments)?;
-    let costs = deployed.iter().map(|d| crate::onboard::cascade_cost(d, stack, 5)).collect::<Result<Vec<_>>>()?;
+    let sweep = frequency_sweep(dataset, evaluation, &sweepers, segments)?;
+    let costs = deployed.iter().map(|d| crate::lab::onboard::cascade_cost(d, stack, 5)).collect::<Result<Vec<_>>>()?;
 
     let example = test.iter().find(|(_, log)| log.get(datagen::log::Column::RefPitch).is_some()).map(|(name, log)| {
-        let outputs = kinds
-            .iter()
-            .map(|(n, i)| Ok((n.to_string(), evaluation::run_offline(i.pitch, log, dt)?)))
-            .collect::<Result<Vec<_>>>();
+        let outputs =
+            kinds.iter().map(|(n, i)| Ok((n.to_string(), run_offline(i.pitch, log, dt)?))).collect::<Result<Vec<_>>>();
         outputs.map(|outputs| Example { flight: name.clone(), log: log.clone(), outputs })
     });
     let training = trained
         .iter()
         .map(|t| {
-            let best = crate::report::best_epoch(&t.resolved.run_dir.join("metrics.csv"))?;
+            let best = crate::lab::report::best_epoch(&t.resolved.run_dir.join("metrics.csv"))?;
             Ok(TrainingResult { network: t.resolved.config.name.clone(), best })
         })
         .collect::<Result<Vec<_>>>()?;
