@@ -27,7 +27,7 @@ use snn_infer::stack::StackConfig;
 
 use crate::atomic::write_atomically;
 use crate::error::{Error, Result};
-use crate::harness::{FlightSetup, fly};
+use crate::harness::{FlightRecord, FlightSetup, fly};
 use crate::imu::ImuConfig;
 use crate::log::FlightLog;
 use crate::replay::{Start, replay_stack};
@@ -345,19 +345,19 @@ pub fn generate_flight(config: &ResolvedConfig, entry: &FlightEntry) -> FlightLo
     let stack = flight_stack(config, entry);
     let mut cascade =
         Cascade::new(stack.attitude_estimator([0.0; 3]), stack.baseline_controller([0.0; 3]), &stack.onboard());
-    let flown = fly_entry(config, entry, &mut cascade);
+    let flown = fly_entry(config, entry, &mut cascade).log;
     replay_stack(&flown, &stack, Start::Level).expect("the stack config was validated")
 }
 
 /// Flies one planned flight with an onboard cascade (the baseline's estimator and
-/// controller, or a network cascade) and returns the unlabelled log. The flight's random stream — robot
+/// controller, or a network cascade): the unlabelled log and the cascade's decisions. The flight's random stream — robot
 /// variation, references, noise — does not depend on who flies it, so the same entry flown
 /// by two controllers meets the same pilot and the same disturbances.
 pub fn fly_entry<E: Estimator, C: Controller>(
     config: &ResolvedConfig,
     entry: &FlightEntry,
     cascade: &mut Cascade<E, C>,
-) -> FlightLog {
+) -> FlightRecord {
     let d = &config.dataset;
     let scenario = [&d.demonstrations, &d.scenarios]
         .into_iter()

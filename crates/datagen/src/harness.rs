@@ -13,7 +13,7 @@ use std::collections::VecDeque;
 use std::f32::consts::PI;
 
 use rand::Rng;
-use snn_infer::cascade::Cascade;
+use snn_infer::cascade::{Cascade, Decision};
 use snn_infer::cpg::Offsets;
 use snn_infer::flight::{Command, Controller, Estimator, ImuSample};
 use snn_infer::stack::StackConfig;
@@ -40,14 +40,23 @@ pub struct FlightSetup<'a> {
     pub resting_attitude_deg: [f32; 3],
 }
 
-/// Flies one flight with `cascade`; returns its log: IMU (bias-corrected, as the cascade
-/// saw it), the references flown, the CPG state, the pulses applied and the ground truth.
+/// A flown flight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlightRecord {
+    /// IMU (bias-corrected, as the cascade saw it), the references flown, the CPG state, the
+    /// pulses applied and the ground truth.
+    pub log: FlightLog,
+    /// What the cascade estimated and commanded at each row.
+    pub decisions: Vec<Decision>,
+}
+
+/// Flies one flight with `cascade`.
 pub fn fly<E: Estimator, C: Controller>(
     setup: &FlightSetup,
     cascade: &mut Cascade<E, C>,
     pilot: &mut dyn Pilot,
     rng: &mut impl Rng,
-) -> FlightLog {
+) -> FlightRecord {
     let stack = setup.stack;
     let dt = stack.sample_period_s();
     let steps = (setup.duration_s / dt).round() as usize;
@@ -87,6 +96,7 @@ pub fn fly<E: Estimator, C: Controller>(
     .collect();
     let (mut ref_pitch, mut ref_yaw) = (Vec::with_capacity(steps), Vec::with_capacity(steps));
     let (mut flies_pitch, mut flies_yaw) = (false, false);
+    let mut decisions = Vec::with_capacity(steps);
 
     for k in 0..steps {
         let t = k as f32 * dt;
@@ -98,6 +108,7 @@ pub fn fly<E: Estimator, C: Controller>(
         let sample = ImuSample { gyro_dps: [0, 1, 2].map(|i| reading.gyro_dps[i] - bias_dps[i]), acc_g: reading.acc_g };
         let pilot_step = pilot.step(dt, rng);
         let decision = cascade.decide(&sample, &pilot_step.references);
+        decisions.push(decision);
 
         let progress = if steps > 1 { k as f32 / (steps - 1) as f32 } else { 0.0 };
         let frequency = setup.frequency_hz[0] + (setup.frequency_hz[1] - setup.frequency_hz[0]) * progress;
@@ -171,7 +182,7 @@ pub fn fly<E: Estimator, C: Controller>(
     if flies_yaw {
         log.set(Column::RefYaw, ref_yaw);
     }
-    log
+    FlightRecord { log, decisions }
 }
 
 /// The wingbeat of directly commanded strokes, followed online: phase, rate and amplitude

@@ -10,7 +10,7 @@ use std::io::Write;
 use std::path::Path;
 
 use snn_infer::flight::ImuSample;
-use snn_infer::stack::References;
+use snn_infer::flight::References;
 
 use crate::atomic::write_atomically;
 use crate::error::{Error, Result};

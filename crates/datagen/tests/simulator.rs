@@ -107,7 +107,7 @@ fn undulation_follows_the_flapping_frequency() {
         let resolved = datagen::dataset::ResolvedConfig { dataset: config.dataset.clone(), stack };
         let mut pilot = StepPilot { before_deg: -20.0, after_deg: -20.0, step_at_s: 0.0, t_s: 0.0 };
         let mut rng = StdRng::seed_from_u64(5);
-        let log = fly(&setup(&resolved, frequency, 30.0), &mut baseline(&stack), &mut pilot, &mut rng);
+        let log = fly(&setup(&resolved, frequency, 30.0), &mut baseline(&stack), &mut pilot, &mut rng).log;
         let truth: Vec<f64> = log.get(Column::TruePitch).unwrap()[300..].iter().map(|v| f64::from(*v)).collect();
         let peak = spectral_peak_hz(&truth, 0.01, 1.5, 6.0);
         assert!((peak - f64::from(frequency)).abs() <= 0.01, "{frequency} Hz flight peaks at {peak} Hz");
@@ -120,7 +120,7 @@ fn baseline_tracks_a_pitch_step() {
     let stack = config.stack;
     let mut pilot = StepPilot { before_deg: -30.0, after_deg: -10.0, step_at_s: 15.0, t_s: 0.0 };
     let mut rng = StdRng::seed_from_u64(11);
-    let flown = fly(&setup(&config, 3.25, 30.0), &mut baseline(&stack), &mut pilot, &mut rng);
+    let flown = fly(&setup(&config, 3.25, 30.0), &mut baseline(&stack), &mut pilot, &mut rng).log;
     let log = datagen::replay::replay_stack(&flown, &stack, datagen::replay::Start::Level).unwrap();
     let (reference, slow) = (log.get(Column::RefPitch).unwrap(), log.get(Column::PitchRls).unwrap());
     let rmse = |rows: std::ops::Range<usize>| {
@@ -201,7 +201,8 @@ fn the_harness_flies_the_onboard_cascade_step_for_step() {
         };
         let mut pilot = StepPilot { before_deg: -30.0, after_deg: -10.0, step_at_s: 6.0, t_s: 0.0 };
         let mut rng = StdRng::seed_from_u64(3);
-        let log = fly(&setup(&config, 3.25, 12.0), &mut cascade(), &mut pilot, &mut rng);
+        let record = fly(&setup(&config, 3.25, 12.0), &mut cascade(), &mut pilot, &mut rng);
+        let log = &record.log;
 
         // By hand: the logged samples and references through a fresh cascade, the CPG's
         // amplitude as logged (parked before take-off).
@@ -218,8 +219,10 @@ fn the_harness_flies_the_onboard_cascade_step_for_step() {
             };
             let references = References { pitch_deg: Some(value(Column::RefPitch)), yaw_deg: None };
             by_hand.actuator_mut().cpg_mut().retune(3.25, amplitude[k], 0.01);
-            let pulses_by_hand = by_hand.step(&imu, &references).actuation.pulses;
+            let out = by_hand.step(&imu, &references);
+            let pulses_by_hand = out.actuation.pulses;
             assert_eq!((pulses_by_hand.left_us, pulses_by_hand.right_us), (left[k], right[k]), "step {k}");
+            assert_eq!(out.decision, record.decisions[k], "step {k}");
             at_limit += usize::from([left[k], right[k]].iter().any(|p| *p == 500.0 || *p == 2500.0));
         }
         // The direct-pulse flight reaches the servo limits, so the clamp is on the compared path.

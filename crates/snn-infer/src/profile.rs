@@ -16,6 +16,12 @@ use crate::runtime::NetworkRuntime;
 /// scaled units (the exporter's parity check and the firmware's on-target check).
 pub const PARITY_TOLERANCE: f32 = 1e-4;
 
+/// The larger of two parity errors, NaN winning (`f32::max` would drop a NaN and let a
+/// non-finite output pass).
+pub fn worse_error(worst: f32, error: f32) -> f32 {
+    if error.is_nan() || error > worst { error } else { worst }
+}
+
 /// A monotonic tick counter (cycles, instructions or nanoseconds).
 pub trait Clock {
     fn now(&mut self) -> u64;
@@ -162,7 +168,7 @@ pub fn profile_cascade<E: NetworkRuntime, C: NetworkRuntime, K: Clock>(
         for (o, expected) in flight.expected(step).iter().enumerate().take(controller.outputs()) {
             let channel = controller.output_channels()[o];
             let value = output.decision.command.and_then(|c| c.output(channel)).unwrap_or(f32::NAN);
-            worst = worst.max(((value - expected) * controller.output_scale[o]).abs());
+            worst = worse_error(worst, ((value - expected) * controller.output_scale[o]).abs());
         }
     }
     CascadeProfile {

@@ -32,6 +32,23 @@ pub trait NetworkRuntime {
     fn activity(&self, layer: usize) -> usize;
 }
 
+/// A boxed runtime of any kind (host tools pick the runtime at run time).
+#[cfg(feature = "alloc")]
+impl<R: NetworkRuntime + ?Sized> NetworkRuntime for alloc::boxed::Box<R> {
+    fn step(&mut self, input: &Signals, output: &mut Signals) {
+        (**self).step(input, output);
+    }
+    fn network(&self) -> &Network<'_> {
+        (**self).network()
+    }
+    fn reset(&mut self) {
+        (**self).reset();
+    }
+    fn activity(&self, layer: usize) -> usize {
+        (**self).activity(layer)
+    }
+}
+
 fn scale_input<'b>(network: &Network<'_>, input: &Signals, scaled: &'b mut Signals) -> &'b [f32] {
     let n = network.inputs();
     for ((s, x), c) in scaled[..n].iter_mut().zip(input).zip(network.input_scale) {

@@ -5,17 +5,17 @@
 //! (`firmware/qemu-m7`), with the wall clock in place of SysTick.
 //!
 //! `cargo bench -p snn-train --bench runtime [SNN_ARTIFACT [ANN_ARTIFACT]]`; defaults
-//! `artifacts/snn-cascade.snn` and `artifacts/ann-cascade.snn` (skipped when absent), the
-//! robot's CPG and servos from `configs/stack.toml`.
+//! `artifacts/snn-cascade.snn` and `artifacts/ann-cascade.snn` (skipped when absent); the
+//! CPG, servos and failsafe are the artifacts' own.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use snn_infer::artifact::{Artifact, Network};
+use snn_infer::artifact::{ArtifactBuf, Network};
+use snn_infer::onboard::OnboardConfig;
 use snn_infer::profile::{Feed, Flight, NetworkProfile, profile_network, threshold_factor_for_rate};
 use snn_infer::runtime::{EventSnn, LifVecs};
-use snn_infer::stack::StackConfig;
-use snn_train::deployment::{Deployed, aligned_words};
+use snn_train::deployment::Deployed;
 use snn_train::lab::onboard::{CascadeCost, Nanoseconds, STEPS, cascade_cost, parity_rows};
 
 /// Repetitions; the fastest is reported (the least disturbed by the rest of the machine).
@@ -42,8 +42,8 @@ fn report(cost: &CascadeCost) {
 
 /// Parses a one-network artifact kept alive for the rest of the run.
 fn leaked_network(bytes: Vec<u8>) -> Result<Network<'static>, String> {
-    let words: &'static [u32] = Box::leak(aligned_words(&bytes).into_boxed_slice());
-    let artifact = Artifact::parse(bytemuck::cast_slice(words)).map_err(|e| e.to_string())?;
+    let buffer: &'static ArtifactBuf = Box::leak(Box::new(ArtifactBuf::new(&bytes)));
+    let artifact = buffer.parse().map_err(|e| e.to_string())?;
     artifact.estimator().ok_or_else(|| "rescaled artifact without a network".to_string())
 }
 
@@ -52,12 +52,17 @@ fn fastest_network(network: Network<'_>, flight: &Flight<'_>, feed: Feed, input_
     let mut clock = Nanoseconds(Instant::now());
     let mut runtime = EventSnn::new(network, LifVecs::new(network.hidden_neurons())).expect("sizes from the artifact");
     (0..REPETITIONS)
-        .map(|_| profile_network(&mut runtime, &network, flight, feed, input_gain, flight.steps(), &mut clock))
+        .map(|_| profile_network(&mut runtime, flight, feed, input_gain, flight.steps(), &mut clock))
         .min_by_key(|p| p.ticks_per_step)
         .expect("at least one repetition")
 }
 
-fn rate_sweep(estimator: Network<'_>, controller: Network<'_>, flight: &Flight<'_>) -> Result<(), String> {
+fn rate_sweep(
+    estimator: Network<'_>,
+    controller: Network<'_>,
+    onboard: &OnboardConfig,
+    flight: &Flight<'_>,
+) -> Result<(), String> {
     println!("event-driven SNN across spike rates (thresholds scaled, i.e. weights divided, to reach each rate):");
     for target in [0u32, 50, 100, 200] {
         let mut parts = Vec::new();
@@ -65,8 +70,9 @@ fn rate_sweep(estimator: Network<'_>, controller: Network<'_>, flight: &Flight<'
             let profile = if target == 0 {
                 (fastest_network(network, flight, feed, 0.0), 0.0)
             } else {
-                let (factor, bytes) = threshold_factor_for_rate(&network, flight, feed, target, flight.steps())
-                    .map_err(|e| e.to_string())?;
+                let (factor, bytes) =
+                    threshold_factor_for_rate(&network, onboard, flight, feed, target, flight.steps())
+                        .map_err(|e| e.to_string())?;
                 (fastest_network(leaked_network(bytes)?, flight, feed, 1.0), factor)
             };
             parts.push(profile);
@@ -91,8 +97,6 @@ fn main() -> Result<(), String> {
     let arguments: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
     let path =
         |i: usize, default: &str| arguments.get(i).map(PathBuf::from).unwrap_or_else(|| workspace().join(default));
-    let stack: StackConfig =
-        datagen::config::load(&workspace().join("configs/stack.toml"), &[]).map_err(|e| e.to_string())?;
     for (index, default, spiking) in [(0, "artifacts/snn-cascade.snn", true), (1, "artifacts/ann-cascade.snn", false)] {
         let file = path(index, default);
         if !spiking && !file.exists() {
@@ -103,7 +107,7 @@ fn main() -> Result<(), String> {
         if deployed.spiking() != spiking {
             return Err(format!("{}: expected {} networks", file.display(), if spiking { "spiking" } else { "ReLU" }));
         }
-        let cost = cascade_cost(&deployed, &stack, REPETITIONS).map_err(|e| e.to_string())?;
+        let cost = cascade_cost(&deployed, REPETITIONS).map_err(|e| e.to_string())?;
         println!(
             "{}: {} B artifact, estimator {} + controller {} hidden neurons ({} B of neuron state), {STEPS} steps",
             file.display(),
@@ -121,7 +125,7 @@ fn main() -> Result<(), String> {
             };
             let flight = Flight::new(&rows, controller.inputs(), controller.outputs())
                 .ok_or_else(|| format!("{}: parity rows of the wrong width", file.display()))?;
-            rate_sweep(estimator, controller, &flight)?;
+            rate_sweep(estimator, controller, artifact.onboard(), &flight)?;
         }
     }
     Ok(())

@@ -1,20 +1,20 @@
 //! A cascade as it is deployed: an exported artifact loaded and checked ([`Deployed`]), and
-//! the one constructor of a cascade's onboard networks ([`onboard_networks`]) that export's
+//! the one constructor of a cascade's onboard networks ([`onboard_cascade`]) that export's
 //! end-to-end parity check and the lab's evaluation both fly.
 
 use std::path::{Path, PathBuf};
 
-use snn_infer::artifact::{Artifact, ArtifactError, NeuronKind};
-use snn_infer::cascade::{NetworkController, NetworkEstimator};
-use snn_infer::flight::{Controller, Estimator};
-use snn_infer::runtime::{AnnVecs, DenseAnn, EventSnn, LifVecs};
+use snn_infer::artifact::{Artifact, ArtifactBuf, ArtifactError, NeuronKind};
+use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
+use snn_infer::runtime::{AnnVecs, DenseAnn, EventSnn, LifVecs, NetworkRuntime};
 
 use crate::error::{Error, Result};
 
-/// 4-byte aligned words of an artifact, as firmware holds an aligned `include_bytes!`.
-pub fn aligned_words(bytes: &[u8]) -> Vec<u32> {
-    bytes.chunks(4).map(|c| u32::from_le_bytes(c.try_into().unwrap_or([0; 4]))).collect()
-}
+/// A runtime of either kind, picked from the artifact.
+pub type HostRuntime<'a> = Box<dyn NetworkRuntime + 'a>;
+
+/// The cascade of an artifact as it flies onboard, on host memory.
+pub type HostCascade<'a> = Cascade<NetworkEstimator<HostRuntime<'a>>, NetworkController<HostRuntime<'a>>>;
 
 /// An exported cascade artifact, loaded and checked.
 #[derive(Debug, Clone)]
@@ -22,7 +22,7 @@ pub struct Deployed {
     pub name: String,
     pub path: PathBuf,
     pub bytes: usize,
-    words: Vec<u32>,
+    buffer: ArtifactBuf,
 }
 
 impl Deployed {
@@ -33,15 +33,15 @@ impl Deployed {
             name: name.to_owned(),
             path: path.to_path_buf(),
             bytes: bytes.len(),
-            words: aligned_words(&bytes),
+            buffer: ArtifactBuf::new(&bytes),
         };
         // Checked once: every later construction of its runtimes succeeds.
-        deployed.onboard(1.0)?;
+        deployed.cascade()?;
         Ok(deployed)
     }
 
     pub fn artifact(&self) -> Result<Artifact<'_>> {
-        Artifact::parse(bytemuck::cast_slice(&self.words)).map_err(|e| Error::file(&self.path, e.to_string()))
+        self.buffer.parse().map_err(|e| Error::file(&self.path, e.to_string()))
     }
 
     /// Spiking networks (else ReLU).
@@ -49,20 +49,16 @@ impl Deployed {
         self.artifact().ok().and_then(|a| a.estimator()).is_some_and(|e| e.kind == NeuronKind::Spiking)
     }
 
-    /// Fresh onboard networks as they fly (see [`onboard_networks`]).
-    pub fn onboard(&self, sample_period_s: f32) -> Result<(Box<dyn Estimator + '_>, Box<dyn Controller + '_>)> {
-        onboard_networks(&self.artifact()?, sample_period_s, &self.path)
+    /// A fresh cascade as it flies (see [`onboard_cascade`]).
+    pub fn cascade(&self) -> Result<HostCascade<'_>> {
+        onboard_cascade(&self.artifact()?, &self.path)
     }
 }
 
-/// The onboard estimator and controller of a cascade artifact as they fly: event-driven
-/// runtimes for spiking networks, the dense ANN runtime for ReLU ones. `origin` names the
-/// artifact in errors.
-pub fn onboard_networks<'a>(
-    artifact: &Artifact<'a>,
-    sample_period_s: f32,
-    origin: &Path,
-) -> Result<(Box<dyn Estimator + 'a>, Box<dyn Controller + 'a>)> {
+/// The cascade of an artifact as it flies: its onboard configuration, event-driven runtimes
+/// for spiking networks, the dense ANN runtime for ReLU ones. `origin` names the artifact in
+/// errors.
+pub fn onboard_cascade<'a>(artifact: &Artifact<'a>, origin: &Path) -> Result<HostCascade<'a>> {
     let bad = |e: ArtifactError| Error::file(origin, e.to_string());
     let (Some(e), Some(c)) = (artifact.estimator(), artifact.controller()) else {
         return Err(Error::file(origin, "a cascade needs an estimator and a controller"));
@@ -70,21 +66,15 @@ pub fn onboard_networks<'a>(
     if e.kind != c.kind {
         return Err(Error::file(origin, "a cascade mixes a spiking and an ANN network"));
     }
-    let (ne, nc) = (e.hidden_neurons(), c.hidden_neurons());
-    Ok(match e.kind {
-        NeuronKind::Spiking => (
-            Box::new(
-                NetworkEstimator::new(e, EventSnn::new(e, LifVecs::new(ne)).map_err(bad)?, sample_period_s)
-                    .map_err(bad)?,
-            ),
-            Box::new(NetworkController::new(c, EventSnn::new(c, LifVecs::new(nc)).map_err(bad)?).map_err(bad)?),
-        ),
-        NeuronKind::Relu => (
-            Box::new(
-                NetworkEstimator::new(e, DenseAnn::new(e, AnnVecs::new(ne)).map_err(bad)?, sample_period_s)
-                    .map_err(bad)?,
-            ),
-            Box::new(NetworkController::new(c, DenseAnn::new(c, AnnVecs::new(nc)).map_err(bad)?).map_err(bad)?),
-        ),
-    })
+    let runtime = |network| -> Result<HostRuntime<'a>> {
+        let n = snn_infer::artifact::Network::hidden_neurons(&network);
+        Ok(match network.kind {
+            NeuronKind::Spiking => Box::new(EventSnn::new(network, LifVecs::new(n)).map_err(bad)?),
+            NeuronKind::Relu => Box::new(DenseAnn::new(network, AnnVecs::new(n)).map_err(bad)?),
+        })
+    };
+    let onboard = artifact.onboard();
+    let estimator = NetworkEstimator::new(runtime(e)?, onboard.sample_period_s()).map_err(bad)?;
+    let controller = NetworkController::new(runtime(c)?).map_err(bad)?;
+    Ok(Cascade::new(estimator, controller, onboard))
 }

@@ -8,7 +8,10 @@
 //! counts — the estimator on the flight's IMU, and the controller on the inputs the cascade
 //! assembles from the estimator's outputs (integrated yaw included). [`check_parity`] replays
 //! it through the dense and event-driven SNN runtimes (or the ANN runtime) and through the
-//! whole onboard cascade.
+//! whole onboard cascade. Only an export whose every check passes writes anything: the
+//! artifact, its parity vector (CSV) and its parity flight (binary rows for firmware), each
+//! atomically; a failed one removes what an earlier export left at that path, so no firmware
+//! build picks up an artifact that was not checked.
 
 use burn::module::Module;
 use std::path::{Path, PathBuf};
@@ -16,15 +19,15 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Tensor, TensorData};
 use datagen::atomic::write_atomically;
 use datagen::log::{Column, FlightLog};
-use snn_infer::artifact::{self, Artifact, Channel, LayerSpec, NetworkSpec};
-use snn_infer::cascade::{Cascade, controller_input};
-use snn_infer::flight::Estimate;
+use snn_infer::artifact::{self, ArtifactBuf, Channel, LayerSpec, MAX_IO, NetworkSpec};
+use snn_infer::cascade::Source;
+use snn_infer::flight::{Estimate, References};
 use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifVecs, NetworkRuntime};
-use snn_infer::stack::{References, StackConfig};
+use snn_infer::stack::StackConfig;
 use snn_infer::yaw::YawIntegrator;
 
 use crate::config::Resolved;
-use crate::deployment::{aligned_words, onboard_networks};
+use crate::deployment::onboard_cascade;
 use crate::error::{Error, Result};
 use crate::kernel::transpose;
 use crate::model::{HiddenLayer, Network, NeuronKind};
@@ -32,6 +35,7 @@ use crate::model::{HiddenLayer, Network, NeuronKind};
 /// Minimum length of the parity flight.
 pub const PARITY_STEPS: usize = 2500;
 pub use snn_infer::profile::PARITY_TOLERANCE;
+use snn_infer::profile::worse_error;
 
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().expect("f32 tensors")
@@ -49,6 +53,35 @@ fn channels(resolved: &Resolved, names: &[String], key: &str) -> Result<Vec<Chan
                     format!("{name:?} cannot be wired onboard (no artifact channel)"),
                 )
             })
+        })
+        .collect()
+}
+
+/// Where the cascade takes each input of a network from; refuses (naming the config key) a
+/// channel it does not produce onboard, or — for an estimator — one that is not the IMU's.
+pub fn input_sources(resolved: &Resolved, estimator: bool) -> Result<Vec<Source>> {
+    let names = &resolved.config.data.inputs;
+    let channels = channels(resolved, names, "inputs")?;
+    channels
+        .iter()
+        .zip(names)
+        .enumerate()
+        .map(|(i, (channel, name))| {
+            let key = format!("data.inputs[{i}]");
+            match Source::of(*channel) {
+                Some(source) if source.is_imu() || !estimator => Ok(source),
+                Some(_) => {
+                    Err(Error::key(&resolved.path, key, format!("{name:?}: an estimator reads IMU channels only")))
+                }
+                None => Err(Error::key(
+                    &resolved.path,
+                    key,
+                    format!(
+                        "{name:?} is not produced by the onboard cascade (it supplies the IMU, roll, pitch, yaw, \
+                         the references and the yaw error), so the deployed controller could not be fed it"
+                    ),
+                )),
+            }
         })
         .collect()
 }
@@ -149,12 +182,12 @@ pub fn parity_vector(
     sample_period_s: f32,
 ) -> Result<Parity> {
     let steps = log.len();
-    let estimator_channels = channels(estimator.0, &estimator.0.config.data.inputs, "inputs")?;
-    let mut inputs = Vec::with_capacity(steps * estimator_channels.len());
+    let estimator_sources = input_sources(estimator.0, true)?;
+    let mut inputs = Vec::with_capacity(steps * estimator_sources.len());
     for k in 0..steps {
         let sample = log.imu(k);
         let none = Estimate::default();
-        inputs.extend(estimator_channels.iter().map(|c| controller_input(*c, &none, &sample, &References::default())));
+        inputs.extend(estimator_sources.iter().map(|s| s.value(&none, &sample, &References::default())));
     }
     let estimator_trace = burn_trace(estimator.0, estimator.1, inputs, steps);
     let Some((controller_config, controller_model)) = controller else {
@@ -172,14 +205,14 @@ pub fn parity_vector(
         ));
     };
     let no = estimator_trace.output_count;
-    let controller_channels = channels(controller_config, &controller_config.config.data.inputs, "inputs")?;
+    let controller_sources = input_sources(controller_config, false)?;
     let mut yaw = YawIntegrator::new(0.0, sample_period_s);
-    let mut controller_inputs = Vec::with_capacity(steps * controller_channels.len());
+    let mut controller_inputs = Vec::with_capacity(steps * controller_sources.len());
     for k in 0..steps {
         let y = &estimator_trace.outputs[k * no..(k + 1) * no];
         let estimate = Estimate { attitude_deg: [y[roll], y[pitch], yaw.update(y[rate])] };
         let (sample, refs) = (log.imu(k), log.references(k));
-        controller_inputs.extend(controller_channels.iter().map(|c| controller_input(*c, &estimate, &sample, &refs)));
+        controller_inputs.extend(controller_sources.iter().map(|s| s.value(&estimate, &sample, &refs)));
     }
     let controller_trace = burn_trace(controller_config, controller_model, controller_inputs, steps);
     Ok(Parity { steps, estimator: estimator_trace, controller: Some(controller_trace) })
@@ -227,47 +260,58 @@ pub struct RuntimeParity {
     pub network: &'static str,
     /// Largest output difference, scaled units.
     pub max_error_scaled: f32,
-    /// Steps whose per-layer spike counts differ from the Burn model's.
-    pub spike_mismatch_steps: usize,
+    /// Steps whose per-layer spike counts differ from the Burn model's, counted on every
+    /// spiking network of the row; `None` for ReLU networks (no spikes to compare).
+    pub spike_mismatch_steps: Option<usize>,
     pub steps: usize,
 }
 
 impl RuntimeParity {
     pub fn passes(&self) -> bool {
-        self.max_error_scaled <= PARITY_TOLERANCE && self.spike_mismatch_steps == 0
+        self.max_error_scaled <= PARITY_TOLERANCE && self.spike_mismatch_steps.unwrap_or(0) == 0
     }
 }
 
-fn replay(runtime: &mut dyn NetworkRuntime, trace: &Trace, output_scale: &[f32], spiking: bool) -> (f32, usize) {
+/// `values` in the first entries of a signal array.
+fn signals(values: &[f32]) -> [f32; MAX_IO] {
+    let mut signals = [0.0; MAX_IO];
+    signals[..values.len()].copy_from_slice(values);
+    signals
+}
+
+/// Whether the runtime's per-layer activity at this step differs from the trace's.
+fn activity_differs(runtime: &dyn NetworkRuntime, trace: &Trace, step: usize) -> bool {
+    let counts = &trace.activity[step * trace.layers..(step + 1) * trace.layers];
+    counts.iter().enumerate().any(|(l, &n)| runtime.activity(l) as u32 != n)
+}
+
+fn replay(
+    runtime: &mut dyn NetworkRuntime,
+    trace: &Trace,
+    output_scale: &[f32],
+    spiking: bool,
+) -> (f32, Option<usize>) {
     let steps = trace.inputs.len() / trace.input_count;
     let (mut worst, mut mismatches) = (0.0_f32, 0);
-    let mut output = vec![0.0_f32; trace.output_count];
+    let mut output = [0.0_f32; MAX_IO];
     for k in 0..steps {
-        runtime.step(&trace.inputs[k * trace.input_count..(k + 1) * trace.input_count], &mut output);
+        runtime.step(&signals(&trace.inputs[k * trace.input_count..(k + 1) * trace.input_count]), &mut output);
         let expected = &trace.outputs[k * trace.output_count..(k + 1) * trace.output_count];
         for ((y, e), c) in output.iter().zip(expected).zip(output_scale) {
-            worst = worst.max(((y - e) * c).abs());
+            worst = worse_error(worst, ((y - e) * c).abs());
         }
-        let counts = &trace.activity[k * trace.layers..(k + 1) * trace.layers];
-        if spiking && counts.iter().enumerate().any(|(l, &n)| runtime.activity(l) as u32 != n) {
-            mismatches += 1;
-        }
+        mismatches += usize::from(activity_differs(runtime, trace, k));
     }
-    (worst, mismatches)
+    (worst, spiking.then_some(mismatches))
 }
 
 /// Replays the parity vector through every runtime of every network in the artifact, and
-/// through the onboard cascade end to end.
-pub fn check_parity(
-    artifact_bytes: &[u8],
-    parity: &Parity,
-    log: &FlightLog,
-    stack: &StackConfig,
-) -> Result<Vec<RuntimeParity>> {
+/// through the onboard cascade end to end (as firmware builds it from the artifact).
+pub fn check_parity(artifact_bytes: &[u8], parity: &Parity, log: &FlightLog) -> Result<Vec<RuntimeParity>> {
     // Parse from a 4-byte aligned copy, as firmware reads an aligned `include_bytes!`.
-    let words = aligned_words(artifact_bytes);
+    let buffer = ArtifactBuf::new(artifact_bytes);
     let bad = |e: artifact::ArtifactError| Error::file(Path::new("artifact"), e.to_string());
-    let artifact = Artifact::parse(bytemuck::cast_slice(&words)).map_err(bad)?;
+    let artifact = buffer.parse().map_err(bad)?;
     let mut report = Vec::new();
     let networks = [
         ("estimator", artifact.estimator(), Some(&parity.estimator)),
@@ -297,48 +341,63 @@ pub fn check_parity(
             });
         }
     }
-    // End to end: the onboard cascade (event-driven, or ANN) against the Burn cascade.
-    if let (Some(_), Some(controller), Some(trace)) = (artifact.estimator(), artifact.controller(), &parity.controller)
-    {
-        let (mut e, mut c) = onboard_networks(&artifact, stack.sample_period_s(), Path::new("artifact"))?;
-        let cascade = Cascade::new(e.as_mut(), c.as_mut(), stack.cpg(), stack.servos);
-        let worst = cascade_error(cascade, trace, &controller, log);
+    // End to end: the onboard cascade (event-driven, or ANN) against the Burn cascade, its
+    // controller outputs and both networks' spike counts.
+    if let (Some(controller), Some(trace)) = (artifact.controller(), &parity.controller) {
+        let mut cascade = onboard_cascade(&artifact, Path::new("artifact"))?;
+        let (mut worst, mut mismatches) = (0.0_f32, 0);
+        for k in 0..log.len() {
+            let output = cascade.step(&log.imu(k), &log.references(k));
+            let expected = &trace.outputs[k * trace.output_count..(k + 1) * trace.output_count];
+            for (o, (e, c)) in expected.iter().zip(controller.output_scale).enumerate() {
+                let channel = controller.output_channels()[o];
+                let y = output.decision.command.and_then(|command| command.output(channel)).unwrap_or(f32::NAN);
+                worst = worse_error(worst, ((y - e) * c).abs());
+            }
+            let differs = activity_differs(cascade.estimator.runtime().as_ref(), &parity.estimator, k)
+                || activity_differs(cascade.controller.runtime().as_ref(), trace, k);
+            mismatches += usize::from(differs);
+        }
         report.push(RuntimeParity {
             runtime: "onboard cascade",
             network: "end to end",
             max_error_scaled: worst,
-            spike_mismatch_steps: 0,
+            spike_mismatch_steps: (controller.kind == artifact::NeuronKind::Spiking).then_some(mismatches),
             steps: parity.steps,
         });
     }
     Ok(report)
 }
 
-fn cascade_error<E, C>(
-    mut cascade: Cascade<E, C>,
-    trace: &Trace,
-    controller: &artifact::Network<'_>,
-    log: &FlightLog,
-) -> f32
-where
-    E: snn_infer::flight::Estimator,
-    C: snn_infer::flight::Controller,
-{
-    let mut worst = 0.0_f32;
-    for k in 0..log.len() {
-        let output = cascade.step(&log.imu(k), &log.references(k));
-        let expected = &trace.outputs[k * trace.output_count..(k + 1) * trace.output_count];
-        for (o, (e, c)) in expected.iter().zip(controller.output_scale).enumerate() {
-            let y = output.command.output(controller.output_channel(o)).unwrap_or(f32::NAN);
-            worst = worst.max(((y - e) * c).abs());
-        }
-    }
-    worst
-}
-
 /// The parity file next to an artifact.
 pub fn parity_path(artifact: &Path) -> PathBuf {
     artifact.with_extension("parity.csv")
+}
+
+/// The parity flight next to an artifact: per step the IMU sample, the references (NaN
+/// where absent), the controller's inputs and the trained controller's outputs, `f32`
+/// little-endian (the rows `snn_infer::profile::Flight` reads; firmware embeds them).
+pub fn flight_path(artifact: &Path) -> PathBuf {
+    artifact.with_extension("flight")
+}
+
+/// Writes the parity flight of a cascade's parity vector.
+pub fn write_flight(path: &Path, parity: &Parity, controller: &Trace, log: &FlightLog) -> Result<()> {
+    let (ni, no) = (controller.input_count, controller.output_count);
+    let mut bytes = Vec::with_capacity(parity.steps * (8 + ni + no) * 4);
+    for k in 0..parity.steps {
+        let (imu, references) = (log.imu(k), log.references(k));
+        let row = imu
+            .gyro_dps
+            .iter()
+            .chain(&imu.acc_g)
+            .copied()
+            .chain([references.pitch_deg.unwrap_or(f32::NAN), references.yaw_deg.unwrap_or(f32::NAN)])
+            .chain(controller.inputs[k * ni..(k + 1) * ni].iter().copied())
+            .chain(controller.outputs[k * no..(k + 1) * no].iter().copied());
+        bytes.extend(row.flat_map(f32::to_le_bytes));
+    }
+    write_atomically(path, |w| w.write_all(&bytes).map_err(|e| Error::io(path, e)))
 }
 
 /// What an export wrote and found.
@@ -384,8 +443,10 @@ fn default_flight(configs: &[&Resolved]) -> Result<(String, FlightLog)> {
     ))
 }
 
-/// Exports the trained estimator (and controller) of the configs' runs to `out`, writes the
-/// parity vector beside it and checks every runtime against it.
+/// Exports the trained estimator (and controller) of the configs' runs, with `stack`'s
+/// onboard configuration, and checks every runtime against the parity vector; only when all
+/// pass are the artifact (`out`), the parity vector and the parity flight written (see the
+/// module docs). The report says whether they passed.
 pub fn export(
     estimator: &Resolved,
     controller: Option<&Resolved>,
@@ -401,13 +462,18 @@ pub fn export(
             &r.config.backend.device(false),
         )
     };
+    // Refused before any work: inputs the deployed cascade could not feed.
+    input_sources(estimator, true)?;
+    if let Some(c) = controller {
+        input_sources(c, false)?;
+    }
     let estimator_model = load(estimator)?;
     let controller_model = controller.map(load).transpose()?;
     let mut specs = vec![network_spec(estimator, &estimator_model)?];
     if let (Some(c), Some(m)) = (controller, &controller_model) {
         specs.push(network_spec(c, m)?);
     }
-    let bytes = artifact::build(&specs);
+    let bytes = artifact::build(&stack.onboard(), &specs);
     let configs: Vec<&Resolved> = std::iter::once(estimator).chain(controller).collect();
     let (flight_name, log) = match flight {
         Some(path) => (path.display().to_string(), FlightLog::read(path)?),
@@ -425,20 +491,34 @@ pub fn export(
         &log,
         stack.sample_period_s(),
     )?;
-    let results = check_parity(&bytes, &parity, &log, stack)?;
+    let results = check_parity(&bytes, &parity, &log)?;
+    let report = ExportReport {
+        artifact: out.to_path_buf(),
+        parity: parity_path(out),
+        artifact_bytes: bytes.len(),
+        flight: flight_name,
+        results,
+    };
+    let flight_file = flight_path(out);
+    if !report.passes() {
+        // Nothing unchecked is left where a firmware build would pick it up.
+        for stale in [out, &report.parity, &flight_file] {
+            match std::fs::remove_file(stale) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(Error::io(stale, e)),
+                _ => {}
+            }
+        }
+        return Ok(report);
+    }
     write_atomically(out, |w| w.write_all(&bytes).map_err(|e| Error::io(out, e)))?;
-    let parity_file = parity_path(out);
     let names: Vec<(&str, &[String], &[String])> = configs
         .iter()
         .zip(["est", "ctrl"])
         .map(|(c, prefix)| (prefix, c.config.data.inputs.as_slice(), c.config.data.targets.as_slice()))
         .collect();
-    write_parity(&parity_file, &parity, &log, &names)?;
-    Ok(ExportReport {
-        artifact: out.to_path_buf(),
-        parity: parity_file,
-        artifact_bytes: bytes.len(),
-        flight: flight_name,
-        results,
-    })
+    write_parity(&report.parity, &parity, &log, &names)?;
+    if let Some(controller_trace) = &parity.controller {
+        write_flight(&flight_file, &parity, controller_trace, &log)?;
+    }
+    Ok(report)
 }

@@ -192,16 +192,18 @@ fn export(
     let stack_config: snn_infer::stack::StackConfig = datagen::config::load(stack, &[])?;
     let report = snn_train::export::export(&estimator, controller.as_ref(), which, out, flight, &stack_config)?;
     println!(
-        "{} ({} bytes) and its parity vector {} ({} steps of {})",
+        "{} ({} bytes), its parity vector {} and flight {} ({} steps of {})",
         report.artifact.display(),
         report.artifact_bytes,
         report.parity.display(),
+        snn_train::export::flight_path(&report.artifact).display(),
         report.results.first().map_or(0, |r| r.steps),
         report.flight
     );
     println!("  {:<18} {:<11} {:>22} {:>22}", "runtime", "network", "max |error| (scaled)", "spike-count mismatches");
     for r in &report.results {
-        println!("  {:<18} {:<11} {:>22.3e} {:>22}", r.runtime, r.network, r.max_error_scaled, r.spike_mismatch_steps);
+        let mismatches = r.spike_mismatch_steps.map_or_else(|| "n/a".to_owned(), |n| n.to_string());
+        println!("  {:<18} {:<11} {:>22.3e} {:>22}", r.runtime, r.network, r.max_error_scaled, mismatches);
     }
     if report.passes() {
         println!("parity: every runtime within {:e} of the trained model", snn_train::export::PARITY_TOLERANCE);
@@ -209,7 +211,8 @@ fn export(
     } else {
         Err(snn_train::error::Error::file(
             &report.artifact,
-            "parity check failed (table above): a runtime does not compute what the trained model computes",
+            "parity check failed (table above): a runtime does not compute what the trained model computes; \
+             nothing was written",
         ))
     }
 }

@@ -8,9 +8,8 @@ use std::time::Instant;
 
 use snn_infer::artifact::NeuronKind;
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
-use snn_infer::profile::{CascadeProfile, Clock, Flight, flight_rows, profile_cascade};
+use snn_infer::profile::{CascadeProfile, Clock, Flight, LEADING, profile_cascade};
 use snn_infer::runtime::{AnnStorage, AnnVecs, DenseAnn, DenseSnn, EventSnn, LifStorage, LifVecs, NetworkRuntime};
-use snn_infer::stack::StackConfig;
 
 use crate::deployment::Deployed;
 use crate::error::{Error, Result};
@@ -51,18 +50,23 @@ pub struct CascadeCost {
     pub runtimes: Vec<RuntimeCost>,
 }
 
-/// The parity flight of an exported cascade, flattened for [`Flight`].
+/// The first `steps` rows of an exported cascade's parity flight (the `.flight` file export
+/// writes beside it), for [`Flight`].
 pub fn parity_rows(deployed: &Deployed, steps: usize) -> Result<Vec<f32>> {
     let artifact = deployed.artifact()?;
     let controller = artifact.controller().ok_or_else(|| Error::file(&deployed.path, "no controller"))?;
-    let parity = crate::export::parity_path(&deployed.path);
-    let text = std::fs::read_to_string(&parity).map_err(|e| Error::io(&parity, e))?;
-    flight_rows(&text, controller.inputs(), controller.outputs(), steps)
-        .map_err(|e| Error::file(&parity, e.to_string()))
+    let path = crate::export::flight_path(&deployed.path);
+    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+    let stride = LEADING + controller.inputs() + controller.outputs();
+    let rows: Vec<f32> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    if bytes.len() % 4 != 0 || rows.len() % stride != 0 {
+        return Err(Error::file(&path, format!("not whole rows of {stride} values for this artifact's controller")));
+    }
+    Ok(rows[..rows.len().min(steps * stride)].to_vec())
 }
 
-fn fastest<'a, E: NetworkRuntime, C: NetworkRuntime>(
-    mut fresh: impl FnMut() -> Cascade<NetworkEstimator<'a, E>, NetworkController<'a, C>>,
+fn fastest<E: NetworkRuntime, C: NetworkRuntime>(
+    mut fresh: impl FnMut() -> Cascade<NetworkEstimator<E>, NetworkController<C>>,
     flight: &Flight<'_>,
     repetitions: usize,
 ) -> CascadeProfile {
@@ -87,7 +91,7 @@ fn runtime_cost(runtime: &'static str, p: &CascadeProfile) -> RuntimeCost {
 
 /// Flies the cascade over its parity flight with each runtime of its kind (event-driven
 /// and dense SNN, or dense ANN), `repetitions` times each.
-pub fn cascade_cost(deployed: &Deployed, stack: &StackConfig, repetitions: usize) -> Result<CascadeCost> {
+pub fn cascade_cost(deployed: &Deployed, repetitions: usize) -> Result<CascadeCost> {
     let rows = parity_rows(deployed, STEPS)?;
     let artifact = deployed.artifact()?;
     let (Some(estimator), Some(controller)) = (artifact.estimator(), artifact.controller()) else {
@@ -95,14 +99,17 @@ pub fn cascade_cost(deployed: &Deployed, stack: &StackConfig, repetitions: usize
     };
     let flight = Flight::new(&rows, controller.inputs(), controller.outputs())
         .ok_or_else(|| Error::file(&deployed.path, "parity rows of the wrong width"))?;
-    let dt = stack.sample_period_s();
+    let onboard = artifact.onboard();
     let (ne, nc) = (estimator.hidden_neurons(), controller.hidden_neurons());
     macro_rules! cascade {
         ($runtime:ident, $storage:ident) => {
             || {
-                let e = NetworkEstimator::new(estimator, $runtime::new(estimator, $storage::new(ne)).unwrap(), dt);
-                let c = NetworkController::new(controller, $runtime::new(controller, $storage::new(nc)).unwrap());
-                Cascade::new(e.unwrap(), c.unwrap(), stack.cpg(), stack.servos)
+                let e = NetworkEstimator::new(
+                    $runtime::new(estimator, $storage::new(ne)).unwrap(),
+                    onboard.sample_period_s(),
+                );
+                let c = NetworkController::new($runtime::new(controller, $storage::new(nc)).unwrap());
+                Cascade::new(e.unwrap(), c.unwrap(), onboard)
             }
         };
     }

@@ -337,13 +337,13 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
         let find = |key: &str| trained.iter().find(|t| t.key == key);
         let (Some(estimator), Some(controller)) = (find(estimator_key), find(controller_key)) else { continue };
         let artifact = artifacts_dir.join(format!("{cascade}.snn"));
-        let parity = crate::export::parity_path(&artifact);
+        let (parity, flight) = (crate::export::parity_path(&artifact), crate::export::flight_path(&artifact));
         let summary = artifact.with_extension("export.txt");
         let export_hash = hash(&[b"export", VERSION, estimator.hash.as_bytes(), controller.hash.as_bytes()]);
         stages.run(
             &format!("export-{cascade}"),
             &export_hash,
-            &[&artifact, &parity, &summary],
+            &[&artifact, &parity, &flight, &summary],
             progress,
             &mut records,
             |_| {
@@ -470,11 +470,11 @@ fn evaluate(
         sweepers.push(("SNN CPG-agnostic", pwm));
     }
     let sweep = frequency_sweep(dataset, evaluation, &sweepers, segments)?;
-    let costs = deployed.iter().map(|d| crate::lab::onboard::cascade_cost(d, stack, 5)).collect::<Result<Vec<_>>>()?;
+    let costs = deployed.iter().map(|d| crate::lab::onboard::cascade_cost(d, 5)).collect::<Result<Vec<_>>>()?;
 
     let example = test.iter().find(|(_, log)| log.get(datagen::log::Column::RefPitch).is_some()).map(|(name, log)| {
         let outputs =
-            kinds.iter().map(|(n, i)| Ok((n.to_string(), run_offline(i.pitch, log, dt)?))).collect::<Result<Vec<_>>>();
+            kinds.iter().map(|(n, i)| Ok((n.to_string(), run_offline(i.pitch, log)?))).collect::<Result<Vec<_>>>();
         outputs.map(|outputs| Example { flight: name.clone(), log: log.clone(), outputs })
     });
     let training = trained

@@ -62,7 +62,10 @@ pub fn parity_markdown(report: &ExportReport) -> String {
         let _ = writeln!(
             text,
             "| {} | {} | {:.2e} | {} |",
-            r.runtime, r.network, r.max_error_scaled, r.spike_mismatch_steps
+            r.runtime,
+            r.network,
+            r.max_error_scaled,
+            r.spike_mismatch_steps.map_or_else(|| "n/a".to_owned(), |n| n.to_string())
         );
     }
     text
@@ -287,7 +290,7 @@ pub fn write(
             let values: Vec<f32> = o
                 .commands
                 .iter()
-                .map(|c| c.output(snn_infer::artifact::Channel::OffsetPitch).unwrap_or(f32::NAN))
+                .map(|c| c.and_then(|c| c.output(snn_infer::artifact::Channel::OffsetPitch)).unwrap_or(f32::NAN))
                 .collect();
             s.push(series(flyer, time_series(log, &values, dt), false));
         }

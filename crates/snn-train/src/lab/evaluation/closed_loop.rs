@@ -9,8 +9,8 @@ use datagen::log::{Column, FlightLog};
 use datagen::replay::{Start, replay_stack};
 use datagen::scenario::{Channels, ScenarioConfig};
 use serde::{Deserialize, Serialize};
-use snn_infer::flight::{Command, Controller, Estimate, Estimator, ImuSample};
-use snn_infer::stack::{References, StackConfig};
+use snn_infer::cascade::Cascade;
+use snn_infer::stack::StackConfig;
 
 use super::EvaluationConfig;
 use super::metrics::{Outputs, Scores, Segments, Signal, Stat};
@@ -25,32 +25,6 @@ pub enum Flyer<'a> {
     Baseline,
     /// An exported cascade.
     Network(&'a Deployed),
-}
-
-struct RecordingEstimator<'r> {
-    inner: &'r mut dyn Estimator,
-    attitude_deg: Vec<[f32; 3]>,
-}
-
-impl Estimator for RecordingEstimator<'_> {
-    fn estimate(&mut self, imu: &ImuSample) -> Estimate {
-        let estimate = self.inner.estimate(imu);
-        self.attitude_deg.push(estimate.attitude_deg);
-        estimate
-    }
-}
-
-struct RecordingController<'r> {
-    inner: &'r mut dyn Controller,
-    commands: Vec<Command>,
-}
-
-impl Controller for RecordingController<'_> {
-    fn command(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Command {
-        let command = self.inner.command(estimate, imu, references);
-        self.commands.push(command);
-        command
-    }
 }
 
 /// A closed-loop flight: the flown log labelled by the baseline replayed over its IMU (the
@@ -109,26 +83,20 @@ impl Flown {
 /// Flies `entry` closed loop in the simulator.
 pub fn fly(config: &ResolvedConfig, entry: &FlightEntry, flyer: Flyer) -> Result<Flown> {
     let stack = flight_stack(config, entry);
-    let (mut estimator, mut controller): (Box<dyn Estimator + '_>, Box<dyn Controller + '_>) = match flyer {
+    let record = match flyer {
         Flyer::Baseline => {
-            (Box::new(stack.attitude_estimator([0.0; 3])), Box::new(stack.baseline_controller([0.0; 3])))
+            let (estimator, controller) = (stack.attitude_estimator([0.0; 3]), stack.baseline_controller([0.0; 3]));
+            fly_entry(config, entry, &mut Cascade::new(estimator, controller, &stack.onboard()))
         }
-        Flyer::Network(deployed) => deployed.onboard(stack.sample_period_s())?,
+        Flyer::Network(deployed) => fly_entry(config, entry, &mut deployed.cascade()?),
     };
-    let mut estimator = RecordingEstimator { inner: estimator.as_mut(), attitude_deg: Vec::new() };
-    let mut controller = RecordingController { inner: controller.as_mut(), commands: Vec::new() };
-    let flown = fly_entry(config, entry, &mut estimator, &mut controller);
+    let flown = &record.log;
     let column = |c: Column| flown.get(c).expect("the harness logs it").to_vec();
     let pulses_us = [column(Column::PwmLeft), column(Column::PwmRight)];
     let flying = column(Column::CpgAmplitude).iter().map(|a| *a > 0.0).collect();
-    let labelled = replay_stack(&flown, &stack, Start::Level)
+    let labelled = replay_stack(flown, &stack, Start::Level)
         .map_err(|e| Error::key(Path::new("stack"), e.key, format!("must be {}", e.expected)))?;
-    Ok(Flown {
-        labelled,
-        outputs: Outputs { attitude_deg: estimator.attitude_deg, commands: controller.commands },
-        pulses_us,
-        flying,
-    })
+    Ok(Flown { labelled, outputs: Outputs::from_decisions(&record.decisions), pulses_us, flying })
 }
 
 /// The first demonstration scenario that flies exactly `channels`.

@@ -4,6 +4,7 @@
 use datagen::log::{Column, FlightLog};
 use serde::{Deserialize, Serialize};
 use snn_infer::angle::wrap_deg;
+use snn_infer::cascade::Decision;
 use snn_infer::flight::Command;
 use snn_infer::stack::StackConfig;
 
@@ -98,16 +99,25 @@ pub fn rls_pitch(stack: &StackConfig, pitch_deg: &[f32], gap_steps: &[u32]) -> V
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Outputs {
     pub attitude_deg: Vec<[f32; 3]>,
-    pub commands: Vec<Command>,
+    /// `None` where the cascade was in its failsafe.
+    pub commands: Vec<Option<Command>>,
 }
 
 impl Outputs {
+    /// The estimates and commands of a cascade's decisions.
+    pub fn from_decisions(decisions: &[Decision]) -> Outputs {
+        Outputs {
+            attitude_deg: decisions.iter().map(|d| d.estimate.attitude_deg).collect(),
+            commands: decisions.iter().map(|d| d.command).collect(),
+        }
+    }
+
     fn offset(&self, signal: Signal) -> Vec<f32> {
         self.commands
             .iter()
             .map(|c| match (c, signal) {
-                (Command::Offsets(o), Signal::PitchOffset) => o.pitch_deg,
-                (Command::Offsets(o), Signal::YawOffset) => o.yaw_deg,
+                (Some(Command::Offsets(o)), Signal::PitchOffset) => o.pitch_deg,
+                (Some(Command::Offsets(o)), Signal::YawOffset) => o.yaw_deg,
                 _ => f32::NAN,
             })
             .collect()

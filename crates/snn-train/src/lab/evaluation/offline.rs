@@ -10,18 +10,12 @@ use super::tables::{Instances, Table, TableRow, instance_signals};
 use crate::deployment::Deployed;
 use crate::error::Result;
 
-/// The onboard networks of `deployed` run over a recorded log, the controller fed the
-/// estimator's outputs (the cascade, open loop).
-pub fn run_offline(deployed: &Deployed, log: &FlightLog, sample_period_s: f32) -> Result<Outputs> {
-    let (mut estimator, mut controller) = deployed.onboard(sample_period_s)?;
-    let mut outputs = Outputs::default();
-    for k in 0..log.len() {
-        let sample = log.imu(k);
-        let estimate = estimator.estimate(&sample);
-        outputs.commands.push(controller.command(&estimate, &sample, &log.references(k)));
-        outputs.attitude_deg.push(estimate.attitude_deg);
-    }
-    Ok(outputs)
+/// The onboard cascade of `deployed` run over a recorded log (open loop: its pulses go
+/// nowhere).
+pub fn run_offline(deployed: &Deployed, log: &FlightLog) -> Result<Outputs> {
+    let mut cascade = deployed.cascade()?;
+    let decisions: Vec<_> = (0..log.len()).map(|k| cascade.step(&log.imu(k), &log.references(k)).decision).collect();
+    Ok(Outputs::from_decisions(&decisions))
 }
 
 /// Table 1 offline: each instance over the held-out flights that fly its channel.
@@ -31,7 +25,6 @@ pub fn offline_table(
     stack: &StackConfig,
     segments: Segments,
 ) -> Result<Table> {
-    let dt = stack.sample_period_s();
     let mut rows = Vec::new();
     for (group, yaw) in [("Pitch-offset", false), ("Yaw-offset", true)] {
         let wanted = if yaw { Column::RefYaw } else { Column::RefPitch };
@@ -43,7 +36,7 @@ pub fn offline_table(
             };
             let mut s = Scores::default();
             for (_, log) in flights.iter().filter(|(_, log)| log.get(wanted).is_some()) {
-                let outputs = run_offline(deployed, log, dt)?;
+                let outputs = run_offline(deployed, log)?;
                 s.score(&instance_signals(yaw), &outputs, log, stack, segments);
             }
             scores.push(Some(s));
@@ -59,7 +52,7 @@ pub fn offline_table(
         title: "Offline replay on held-out flights".to_owned(),
         note: format!(
             "Segment-level RMSE (mean ± std over {} s segments, deg) of the exported cascades run by snn-infer over the test split: estimates against the flights' Madgwick labels, offsets against their PID labels (controller fed the estimator's outputs).",
-            segments.steps as f32 * dt
+            segments.steps as f32 * stack.sample_period_s()
         ),
         columns: kinds.iter().map(|(name, _)| name.to_string()).collect(),
         rows,
@@ -73,13 +66,12 @@ pub fn real_log_table(
     stack: &StackConfig,
     segments: Segments,
 ) -> Result<Table> {
-    let dt = stack.sample_period_s();
     let mut rows = Vec::new();
     for (name, log) in logs {
         let mut scores = Vec::new();
         for (_, deployed) in estimators {
             let mut s = Scores::default();
-            s.score(&Signal::ESTIMATION, &run_offline(deployed, log, dt)?, log, stack, segments);
+            s.score(&Signal::ESTIMATION, &run_offline(deployed, log)?, log, stack, segments);
             scores.push(s);
         }
         for signal in Signal::ESTIMATION {
