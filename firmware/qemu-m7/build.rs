@@ -52,7 +52,7 @@ fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, 
     let stride = LEADING + controller.inputs() + controller.outputs();
     let rows: Vec<f32> = raw.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
     assert!(
-        raw.len() % 4 == 0 && Flight::new(&rows, controller.inputs(), controller.outputs()).is_some(),
+        raw.len().is_multiple_of(4) && Flight::new(&rows, controller.inputs(), controller.outputs()).is_some(),
         "{}: not whole rows of {stride} values for this artifact's controller (re-export)",
         flight_path.display()
     );

@@ -28,6 +28,7 @@
 //! contiguous and ending at the checksum, values finite, the onboard configuration valid —
 //! so the step path indexes without checks that could fail.
 
+use crate::channel::Channel;
 use crate::onboard::{ONBOARD_WORDS, OnboardConfig};
 
 #[cfg(target_endian = "big")]
@@ -41,99 +42,6 @@ pub const VERSION: u32 = 2;
 pub const MAX_LAYERS: usize = 4;
 /// Most inputs, and most outputs, a network may have.
 pub const MAX_IO: usize = 16;
-
-/// Signals a network reads or writes, by code.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum Channel {
-    GyroX = 1,
-    GyroY = 2,
-    GyroZ = 3,
-    AccX = 4,
-    AccY = 5,
-    AccZ = 6,
-    Roll = 7,
-    Pitch = 8,
-    Yaw = 9,
-    YawRate = 10,
-    RefPitch = 11,
-    RefYaw = 12,
-    /// `wrap(reference yaw − yaw)`.
-    YawError = 13,
-    OffsetPitch = 14,
-    OffsetYaw = 15,
-    PwmLeft = 16,
-    PwmRight = 17,
-    /// The yaw rate without the wingbeat's oscillation (yaw change over the last wingbeat).
-    YawRateSlow = 18,
-}
-
-impl Channel {
-    /// The six IMU channels, gyro then accelerometer, x y z.
-    pub const IMU: [Channel; 6] =
-        [Channel::GyroX, Channel::GyroY, Channel::GyroZ, Channel::AccX, Channel::AccY, Channel::AccZ];
-
-    /// Every channel, in code order.
-    pub const ALL: [Channel; 18] = [
-        Channel::GyroX,
-        Channel::GyroY,
-        Channel::GyroZ,
-        Channel::AccX,
-        Channel::AccY,
-        Channel::AccZ,
-        Channel::Roll,
-        Channel::Pitch,
-        Channel::Yaw,
-        Channel::YawRate,
-        Channel::RefPitch,
-        Channel::RefYaw,
-        Channel::YawError,
-        Channel::OffsetPitch,
-        Channel::OffsetYaw,
-        Channel::PwmLeft,
-        Channel::PwmRight,
-        Channel::YawRateSlow,
-    ];
-
-    /// The channel of a code.
-    pub fn from_code(code: u32) -> Option<Channel> {
-        Channel::ALL.iter().copied().find(|c| *c as u32 == code)
-    }
-
-    /// The flight-log column (or derived channel) name it stands for.
-    pub fn name(self) -> &'static str {
-        match self {
-            Channel::GyroX => "gyro_x_dps",
-            Channel::GyroY => "gyro_y_dps",
-            Channel::GyroZ => "gyro_z_dps",
-            Channel::AccX => "acc_x_g",
-            Channel::AccY => "acc_y_g",
-            Channel::AccZ => "acc_z_g",
-            Channel::Roll => "roll_deg",
-            Channel::Pitch => "pitch_deg",
-            Channel::Yaw => "yaw_deg",
-            Channel::YawRate => "yaw_rate_target_dps",
-            Channel::RefPitch => "ref_pitch_deg",
-            Channel::RefYaw => "ref_yaw_deg",
-            Channel::YawError => "yaw_error_deg",
-            Channel::OffsetPitch => "offset_pitch_deg",
-            Channel::OffsetYaw => "offset_yaw_deg",
-            Channel::PwmLeft => "pwm_left_us",
-            Channel::PwmRight => "pwm_right_us",
-            Channel::YawRateSlow => "yaw_rate_slow_dps",
-        }
-    }
-
-    /// A yaw rate (the cascade integrates it into the yaw).
-    pub fn is_yaw_rate(self) -> bool {
-        matches!(self, Channel::YawRate | Channel::YawRateSlow)
-    }
-
-    /// The channel of a name.
-    pub fn from_name(name: &str) -> Option<Channel> {
-        Channel::ALL.iter().copied().find(|c| c.name() == name)
-    }
-}
 
 /// Neuron kind of a network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -328,7 +236,9 @@ impl<'a> Artifact<'a> {
             return Err(ArtifactError::Malformed("onboard section offset"));
         }
         let mut at = header;
-        let onboard = OnboardConfig::from_words(take(body, &mut at, ONBOARD_WORDS, "onboard section")?)?;
+        let section = take(body, &mut at, ONBOARD_WORDS, "onboard section")?;
+        let section = section.try_into().map_err(|_| ArtifactError::Truncated)?;
+        let onboard = OnboardConfig::from_words(section).map_err(ArtifactError::InvalidOnboard)?;
         let mut networks = [None, None];
         for (n, slot) in networks.iter_mut().enumerate().take(count) {
             if word(6 + n) as usize != at {

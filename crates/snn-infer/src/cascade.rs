@@ -14,7 +14,8 @@
 
 use crate::actuation::{Actuation, Actuator};
 use crate::angle::wrap_deg;
-use crate::artifact::{ArtifactError, Channel, MAX_IO, Network};
+use crate::artifact::{ArtifactError, MAX_IO, Network};
+use crate::channel::Channel;
 use crate::cpg::Offsets;
 use crate::failsafe::{Admitted, Health, InputGuard};
 use crate::flight::{Command, Controller, Estimate, Estimator, ImuSample, References};

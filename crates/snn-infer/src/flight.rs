@@ -3,7 +3,7 @@
 //! command. The baseline stack implements both; the learned networks implement them too, so
 //! the simulator's closed loop and the firmware run either without change.
 
-use crate::artifact::Channel;
+use crate::channel::Channel;
 use crate::cpg::Offsets;
 use crate::pwm::Pulses;
 

@@ -23,6 +23,7 @@ pub mod actuation;
 pub mod angle;
 pub mod artifact;
 pub mod cascade;
+pub mod channel;
 pub mod cpg;
 pub mod failsafe;
 pub mod flight;

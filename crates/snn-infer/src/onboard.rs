@@ -124,13 +124,8 @@ impl OnboardConfig {
         words
     }
 
-    /// Reads and validates the section's words.
-    pub fn from_words(words: &[u32]) -> Result<OnboardConfig, crate::artifact::ArtifactError> {
-        use crate::artifact::ArtifactError;
-        let invalid = |key| ArtifactError::InvalidOnboard(key);
-        if words.len() != ONBOARD_WORDS {
-            return Err(ArtifactError::Truncated);
-        }
+    /// Reads and validates the section's words; an error names the key of the bad value.
+    pub fn from_words(words: &[u32; ONBOARD_WORDS]) -> Result<OnboardConfig, &'static str> {
         let f = |i: usize| f32::from_bits(words[i]);
         let mut axes = [SignedAxis { axis: Axis::X, negated: false }; 3];
         for (axis, code) in axes.iter_mut().zip(&words[1..4]) {
@@ -138,10 +133,10 @@ impl OnboardConfig {
                 1 => Axis::X,
                 2 => Axis::Y,
                 3 => Axis::Z,
-                _ => return Err(invalid("mounting")),
+                _ => return Err("mounting"),
             };
             if code & !0xF != 0 {
-                return Err(invalid("mounting"));
+                return Err("mounting");
             }
             *axis = SignedAxis { axis: index, negated: code & 8 != 0 };
         }
@@ -155,7 +150,7 @@ impl OnboardConfig {
         };
         let config = OnboardConfig {
             sample_rate_hz: f(0),
-            mounting: Mounting::new(axes).map_err(|_| invalid("mounting"))?,
+            mounting: Mounting::new(axes).map_err(|_| "mounting")?,
             gyro_bias: GyroBiasConfig { startup_samples: words[4], max_rate_dps: f(5) },
             cpg: CpgConfig { amplitude_deg: f(6), frequency_hz: f(7), initial_phase_rad: f(8) },
             servos: ServoPair { left: servo(9), right: servo(15) },
@@ -168,9 +163,9 @@ impl OnboardConfig {
             },
         };
         if words[26..].iter().any(|w| *w != 0) {
-            return Err(invalid("reserved words"));
+            return Err("reserved words");
         }
-        config.validate().map_err(|e| invalid(e.key))?;
+        config.validate().map_err(|e| e.key)?;
         Ok(config)
     }
 }
@@ -209,19 +204,17 @@ pub(crate) mod tests {
         let words = config.to_words();
         assert_eq!(words[1..4], [2 + 8, 1, 3]); // -y, +x, +z
         assert_eq!(OnboardConfig::from_words(&words), Ok(config));
-        use crate::artifact::ArtifactError::{InvalidOnboard, Truncated};
         let with = |index: usize, value: u32| {
             let mut w = words;
             w[index] = value;
             OnboardConfig::from_words(&w)
         };
-        assert_eq!(with(0, f32::NAN.to_bits()), Err(InvalidOnboard("sample_rate_hz")));
-        assert_eq!(with(1, 1), Err(InvalidOnboard("mounting"))); // +x twice
-        assert_eq!(with(2, 7), Err(InvalidOnboard("mounting")));
-        assert_eq!(with(4, 0), Err(InvalidOnboard("gyro_bias.startup_samples")));
-        assert_eq!(with(13, 3000f32.to_bits()), Err(InvalidOnboard("servos.left.min_us")));
-        assert_eq!(with(23, (-1f32).to_bits()), Err(InvalidOnboard("failsafe.acc_limit_g")));
-        assert_eq!(with(27, 1), Err(InvalidOnboard("reserved words")));
-        assert_eq!(OnboardConfig::from_words(&words[1..]), Err(Truncated));
+        assert_eq!(with(0, f32::NAN.to_bits()), Err("sample_rate_hz"));
+        assert_eq!(with(1, 1), Err("mounting")); // +x twice
+        assert_eq!(with(2, 7), Err("mounting"));
+        assert_eq!(with(4, 0), Err("gyro_bias.startup_samples"));
+        assert_eq!(with(13, 3000f32.to_bits()), Err("servos.left.min_us"));
+        assert_eq!(with(23, (-1f32).to_bits()), Err("failsafe.acc_limit_g"));
+        assert_eq!(with(27, 1), Err("reserved words"));
     }
 }

@@ -285,7 +285,8 @@ mod tests {
     use alloc::vec::Vec;
 
     use super::*;
-    use crate::artifact::{ArtifactBuf, Channel, LayerSpec, NetworkSpec, NeuronKind, build};
+    use crate::artifact::{ArtifactBuf, LayerSpec, NetworkSpec, NeuronKind, build};
+    use crate::channel::Channel;
     use crate::onboard::tests::airpulse;
     use crate::runtime::{DenseSnn, EventSnn, LifVecs};
 

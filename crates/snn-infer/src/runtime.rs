@@ -539,7 +539,8 @@ mod tests {
     use alloc::vec::Vec;
 
     use super::*;
-    use crate::artifact::{Artifact, ArtifactBuf, ArtifactError, Channel, LayerSpec, NetworkSpec, build};
+    use crate::artifact::{Artifact, ArtifactBuf, ArtifactError, LayerSpec, NetworkSpec, build};
+    use crate::channel::Channel;
     use crate::onboard::tests::airpulse;
 
     /// One input → 2 recurrent LIF neurons → 1 output, every constant by hand.

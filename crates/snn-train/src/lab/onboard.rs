@@ -59,7 +59,7 @@ pub fn parity_rows(deployed: &Deployed, steps: usize) -> Result<Vec<f32>> {
     let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
     let stride = LEADING + controller.inputs() + controller.outputs();
     let rows: Vec<f32> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-    if bytes.len() % 4 != 0 || rows.len() % stride != 0 {
+    if !bytes.len().is_multiple_of(4) || !rows.len().is_multiple_of(stride) {
         return Err(Error::file(&path, format!("not whole rows of {stride} values for this artifact's controller")));
     }
     Ok(rows[..rows.len().min(steps * stride)].to_vec())

@@ -290,7 +290,7 @@ pub fn write(
             let values: Vec<f32> = o
                 .commands
                 .iter()
-                .map(|c| c.and_then(|c| c.output(snn_infer::artifact::Channel::OffsetPitch)).unwrap_or(f32::NAN))
+                .map(|c| c.and_then(|c| c.output(snn_infer::channel::Channel::OffsetPitch)).unwrap_or(f32::NAN))
                 .collect();
             s.push(series(flyer, time_series(log, &values, dt), false));
         }

@@ -1,0 +1,95 @@
+//! The signals a network reads or writes, by the code an artifact stores and the
+//! flight-log column (or derived channel) name a training config uses.
+
+/// Signals a network reads or writes, by code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Channel {
+    GyroX = 1,
+    GyroY = 2,
+    GyroZ = 3,
+    AccX = 4,
+    AccY = 5,
+    AccZ = 6,
+    Roll = 7,
+    Pitch = 8,
+    Yaw = 9,
+    YawRate = 10,
+    RefPitch = 11,
+    RefYaw = 12,
+    /// `wrap(reference yaw − yaw)`.
+    YawError = 13,
+    OffsetPitch = 14,
+    OffsetYaw = 15,
+    PwmLeft = 16,
+    PwmRight = 17,
+    /// The yaw rate without the wingbeat's oscillation (yaw change over the last wingbeat).
+    YawRateSlow = 18,
+}
+
+impl Channel {
+    /// The six IMU channels, gyro then accelerometer, x y z.
+    pub const IMU: [Channel; 6] =
+        [Channel::GyroX, Channel::GyroY, Channel::GyroZ, Channel::AccX, Channel::AccY, Channel::AccZ];
+
+    /// Every channel, in code order.
+    pub const ALL: [Channel; 18] = [
+        Channel::GyroX,
+        Channel::GyroY,
+        Channel::GyroZ,
+        Channel::AccX,
+        Channel::AccY,
+        Channel::AccZ,
+        Channel::Roll,
+        Channel::Pitch,
+        Channel::Yaw,
+        Channel::YawRate,
+        Channel::RefPitch,
+        Channel::RefYaw,
+        Channel::YawError,
+        Channel::OffsetPitch,
+        Channel::OffsetYaw,
+        Channel::PwmLeft,
+        Channel::PwmRight,
+        Channel::YawRateSlow,
+    ];
+
+    /// The channel of a code.
+    pub fn from_code(code: u32) -> Option<Channel> {
+        Channel::ALL.iter().copied().find(|c| *c as u32 == code)
+    }
+
+    /// The flight-log column (or derived channel) name it stands for.
+    pub fn name(self) -> &'static str {
+        match self {
+            Channel::GyroX => "gyro_x_dps",
+            Channel::GyroY => "gyro_y_dps",
+            Channel::GyroZ => "gyro_z_dps",
+            Channel::AccX => "acc_x_g",
+            Channel::AccY => "acc_y_g",
+            Channel::AccZ => "acc_z_g",
+            Channel::Roll => "roll_deg",
+            Channel::Pitch => "pitch_deg",
+            Channel::Yaw => "yaw_deg",
+            Channel::YawRate => "yaw_rate_target_dps",
+            Channel::RefPitch => "ref_pitch_deg",
+            Channel::RefYaw => "ref_yaw_deg",
+            Channel::YawError => "yaw_error_deg",
+            Channel::OffsetPitch => "offset_pitch_deg",
+            Channel::OffsetYaw => "offset_yaw_deg",
+            Channel::PwmLeft => "pwm_left_us",
+            Channel::PwmRight => "pwm_right_us",
+            Channel::YawRateSlow => "yaw_rate_slow_dps",
+        }
+    }
+
+    /// A yaw rate (the cascade integrates it into the yaw).
+    pub fn is_yaw_rate(self) -> bool {
+        matches!(self, Channel::YawRate | Channel::YawRateSlow)
+    }
+
+    /// The channel of a name.
+    pub fn from_name(name: &str) -> Option<Channel> {
+        Channel::ALL.iter().copied().find(|c| c.name() == name)
+    }
+}
