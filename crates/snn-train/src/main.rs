@@ -54,7 +54,8 @@ enum Command {
         /// Flight for the parity vector (default: the first suitable test flight).
         #[arg(long)]
         flight: Option<PathBuf>,
-        /// Baseline stack config (CPG, servos, rate) for the end-to-end cascade check.
+        /// Stack config: the onboard configuration written into the artifact (rate, mounting,
+        /// gyro bias, CPG, servos, failsafe).
         #[arg(long, default_value = "configs/stack.toml")]
         stack: PathBuf,
         /// The artifact to write; the parity vector goes beside it (`.parity.csv`).
