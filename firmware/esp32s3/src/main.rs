@@ -34,8 +34,8 @@ use esp_hal::timer::{PeriodicTimer, timg::TimerGroup};
 use esp_hal::{Blocking, clock::CpuClock, gpio::DriveMode, handler, main};
 use esp_println::println;
 use snn_infer::artifact::{Aligned, Artifact, ArtifactError};
-use snn_infer::channel::Channel;
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
+use snn_infer::channel::Channel;
 use snn_infer::failsafe::Health;
 use snn_infer::flight::{ImuSample, References};
 use snn_infer::gyro_bias::GyroBias;
@@ -111,7 +111,7 @@ struct Status {
     /// The cascade's input guard: rejected samples and references, failsafe entries.
     health: Health,
     servo_errors: u32,
-    /// Longest step so far (IMU read included), against the 10 ms budget.
+    /// Longest step so far (IMU read included), against the control period.
     max_step_us: u64,
     pulses: Pulses,
 }
@@ -132,7 +132,7 @@ impl Control {
     }
 }
 
-/// The control interrupt (TIMG0 timer 0, every 10 ms): one cascade step.
+/// The control interrupt (TIMG0 timer 0, once per control period): one cascade step.
 #[handler]
 fn control_tick() {
     critical_section::with(|cs| {
