@@ -7,10 +7,10 @@
 //! [`crate::fused`] wraps it as one autodiff operation. Projections of spike trains are
 //! event-driven: only the weights of inputs that spiked are added (and, in the backward, only
 //! their weight gradients accumulated); the recurrent projection of the layer's own spikes
-//! likewise. Dense products go through `matrixmultiply`.
+//! likewise. Dense products go through [`crate::simd::gemm`].
 //!
-//! The kernels are compiled twice, for baseline x86-64 and for AVX2, and pick at run time
-//! (no FMA contraction either way, so both give the same bits).
+//! The kernels are compiled for each [`crate::simd::Simd`] level and run the process's
+//! level; every level gives the same bits (fixed summation order, no FMA).
 //!
 //! Layout is batch-major, `[batch, steps, features]`, so that batch elements — independent
 //! through time — run in parallel on fixed chunks stepped in lockstep; partial gradients are
@@ -22,6 +22,8 @@
 //! backward pass, through the surrogate, the hard reset and the recurrence.
 
 use rayon::prelude::*;
+
+use crate::simd::{clones, gemm, gemm_sum_outer};
 
 /// Batch elements per parallel task, stepped through time in lockstep so that the per-step
 /// recurrent products are small matrix products. Fixed, for determinism.
@@ -52,66 +54,8 @@ impl Dims {
     }
 }
 
-/// `c ← a·b + beta·c` for row-major `a: [m, k]`, `b: [k, n]`, `c: [m, n]`; with `b_transposed`,
-/// `b` is stored `[n, k]` and read as its transpose.
-#[allow(clippy::too_many_arguments)]
-pub fn gemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], b_transposed: bool, beta: f32, c: &mut [f32]) {
-    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n, "gemm operand sizes");
-    if m == 0 || n == 0 {
-        return;
-    }
-    let (rsb, csb) = if b_transposed { (1, k as isize) } else { (n as isize, 1) };
-    // SAFETY: the slices hold at least the m·k, k·n and m·n elements the strides address,
-    // and `c` cannot alias `a` or `b` (it is borrowed mutably).
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.as_ptr(),
-            k as isize,
-            1,
-            b.as_ptr(),
-            rsb,
-            csb,
-            beta,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
-}
-
-/// `c ← aᵀ·b + c` for row-major `a: [rows, m]`, `b: [rows, n]`, `c: [m, n]`: the sum over rows
-/// of the outer products `a[r]ᵀ b[r]`.
-fn gemm_sum_outer(rows: usize, m: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
-    assert!(a.len() >= rows * m && b.len() >= rows * n && c.len() >= m * n, "gemm operand sizes");
-    if rows == 0 {
-        return;
-    }
-    // SAFETY: as in `gemm`; `a` is read as its transpose through the strides.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            rows,
-            n,
-            1.0,
-            a.as_ptr(),
-            1,
-            m as isize,
-            b.as_ptr(),
-            n as isize,
-            1,
-            1.0,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
-}
-
-fn transpose(matrix: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+/// `[rows, cols]` → `[cols, rows]`.
+pub fn transpose(matrix: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut out = vec![0.0; rows * cols];
     for r in 0..rows {
         for c in 0..cols {
@@ -151,7 +95,7 @@ fn event_driven(kind: InputKind, u: &[f32]) -> bool {
 /// `x ← W·u` for every row of `u: [rows, inputs]`, with `w_by_input` = `Wᵀ`, `[inputs, neurons]`.
 fn project(kind: InputKind, rows: usize, inputs: usize, neurons: usize, u: &[f32], w_by_input: &[f32], x: &mut [f32]) {
     match event_driven(kind, &u[..rows * inputs]) {
-        false => gemm(rows, inputs, neurons, u, w_by_input, false, 0.0, x),
+        false => gemm(rows, inputs, neurons, u, w_by_input, false, false, x),
         true => {
             x[..rows * neurons].fill(0.0);
             for r in 0..rows {
@@ -229,8 +173,8 @@ pub struct LifGrads {
     pub threshold: Vec<f32>,
 }
 
+clones! {
 /// Runs the layer over its `input` (`[batch, steps, inputs]`).
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn lif_forward(dims: Dims, input: &[f32], params: &LifParams) -> LifTrace {
     assert_eq!(input.len(), dims.input_len(), "input shape");
     let (n, m) = (dims.neurons, dims.inputs);
@@ -286,11 +230,12 @@ pub fn lif_forward(dims: Dims, input: &[f32], params: &LifParams) -> LifTrace {
         });
     trace
 }
+}
 
+clones! {
 /// BPTT of [`lif_forward`], given the layer input and the gradient of the loss with respect
 /// to the spikes. The input's own gradient is computed only when `input_gradient` is set
 /// (a network's first layer does not need it).
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn lif_backward(
     dims: Dims,
     input: &[f32],
@@ -335,7 +280,7 @@ pub fn lif_backward(
                     }
                 }
                 if let Some(r) = params.recurrent {
-                    gemm(sequences, n, n, &di_next, r, false, 1.0, &mut g);
+                    gemm(sequences, n, n, &di_next, r, false, true, &mut g);
                 }
                 for b in 0..sequences {
                     let row = (b * dims.steps + t) * n;
@@ -367,7 +312,7 @@ pub fn lif_backward(
             let rows = sequences * dims.steps;
             // Through the projection: dL/du = δi·W, dWᵀ += uᵀ·δi.
             if input_gradient {
-                gemm(rows, n, m, &d_current, params.input_weight, false, 0.0, grad_input);
+                gemm(rows, n, m, &d_current, params.input_weight, false, false, grad_input);
             }
             let mut d_w_by_input = vec![0.0_f32; m * n];
             project_weight_gradient(params.input_kind, rows, m, n, &d_current, input, &mut d_w_by_input);
@@ -413,10 +358,11 @@ pub fn lif_backward(
         threshold,
     }
 }
+}
 
+clones! {
 /// A bias-free ReLU recurrent layer (the ANN baseline): `h[t] = max(0, W·u[t] + R·h[t−1])`.
 /// Returns `h`, `[batch, steps, neurons]`.
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn relu_rnn_forward(dims: Dims, input: &[f32], input_weight: &[f32], recurrent: &[f32]) -> Vec<f32> {
     assert_eq!(input.len(), dims.input_len(), "input shape");
     let (n, m) = (dims.neurons, dims.inputs);
@@ -434,7 +380,7 @@ pub fn relu_rnn_forward(dims: Dims, input: &[f32], input_weight: &[f32], recurre
                 let row = (b * dims.steps + t) * n;
                 pre[b * n..(b + 1) * n].copy_from_slice(&hidden[row..row + n]);
             }
-            gemm(sequences, n, n, &state, &r_by_source, false, 1.0, &mut pre);
+            gemm(sequences, n, n, &state, &r_by_source, false, true, &mut pre);
             for b in 0..sequences {
                 let row = (b * dims.steps + t) * n;
                 for k in 0..n {
@@ -447,6 +393,7 @@ pub fn relu_rnn_forward(dims: Dims, input: &[f32], input_weight: &[f32], recurre
     });
     hidden
 }
+}
 
 /// Gradients of a ReLU recurrent layer: of its input, `W` and `R`.
 #[derive(Debug, Clone, PartialEq)]
@@ -456,8 +403,8 @@ pub struct RnnGrads {
     pub recurrent: Vec<f32>,
 }
 
+clones! {
 /// BPTT of [`relu_rnn_forward`].
-#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn relu_rnn_backward(
     dims: Dims,
     input: &[f32],
@@ -484,7 +431,7 @@ pub fn relu_rnn_backward(
                     g[b * n..(b + 1) * n].copy_from_slice(&grad_hidden[row..row + n]);
                 }
                 // dL/dh[t] += δpre[t + 1]·R
-                gemm(sequences, n, n, &d_pre_next, recurrent, false, 1.0, &mut g);
+                gemm(sequences, n, n, &d_pre_next, recurrent, false, true, &mut g);
                 for b in 0..sequences {
                     let row = (b * dims.steps + t) * n;
                     for k in 0..n {
@@ -495,7 +442,7 @@ pub fn relu_rnn_backward(
                 }
             }
             let rows = sequences * dims.steps;
-            gemm(rows, n, m, &d_pre, input_weight, false, 0.0, grad_input);
+            gemm(rows, n, m, &d_pre, input_weight, false, false, grad_input);
             let mut d_w_by_input = vec![0.0_f32; m * n];
             project_weight_gradient(InputKind::Dense, rows, m, n, &d_pre, input, &mut d_w_by_input);
             let mut d_r_by_source = vec![0.0_f32; n * n];
@@ -526,6 +473,7 @@ pub fn relu_rnn_backward(
         input_weight: transpose(&d_w_by_input, m, n),
         recurrent: transpose(&d_r_by_source, n, n),
     }
+}
 }
 
 #[cfg(test)]

@@ -27,4 +27,5 @@ pub mod onboard;
 pub mod pipeline;
 pub mod plot;
 pub mod report;
+pub mod simd;
 pub mod train;

@@ -1,0 +1,363 @@
+//! The instruction set the kernels run on, and the one matrix product they all use.
+//!
+//! Training must give the same bits on any x86-64 CPU. A float sum depends on its order, and
+//! a fused multiply-add rounds once where a multiply then an add rounds twice, so library
+//! GEMMs that pick a kernel (FMA or not, blocking by cache size) at run time give
+//! CPU-dependent results. [`gemm`] fixes each output's order — `c + a₀b₀ + a₁b₁ + …`, k
+//! ascending, multiply then add — and vectorises only across output columns, so every
+//! instruction set computes the same operations. Rust never contracts `a * b + c` into an
+//! FMA, so the kernels compiled through [`clones!`] agree across instruction sets too.
+//!
+//! The instruction set is the best the CPU has, or what `SNN_TRAIN_SIMD` (`baseline`,
+//! `avx2`, `avx512`) forces; it is read once per process (tests force each in a subprocess).
+
+use std::sync::OnceLock;
+
+/// An instruction set the kernels are compiled for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Simd {
+    /// x86-64 baseline (SSE2), or the target's default elsewhere.
+    Baseline,
+    /// AVX2 (with FMA available, which the kernels do not use).
+    Avx2,
+    /// AVX-512F.
+    Avx512,
+}
+
+impl Simd {
+    /// Every level, slowest first.
+    pub const ALL: [Simd; 3] = [Simd::Baseline, Simd::Avx2, Simd::Avx512];
+
+    /// The `SNN_TRAIN_SIMD` value that forces this level.
+    pub fn name(self) -> &'static str {
+        match self {
+            Simd::Baseline => "baseline",
+            Simd::Avx2 => "avx2",
+            Simd::Avx512 => "avx512",
+        }
+    }
+
+    /// Whether this CPU can run the level.
+    pub fn available(self) -> bool {
+        match self {
+            Simd::Baseline => true,
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+}
+
+/// The level of this process: `SNN_TRAIN_SIMD` if set (panics when the CPU lacks it or the
+/// value is unknown: a forced level silently replaced would defeat the test), else the best.
+pub fn level() -> Simd {
+    static LEVEL: OnceLock<Simd> = OnceLock::new();
+    *LEVEL.get_or_init(|| match std::env::var("SNN_TRAIN_SIMD") {
+        Ok(name) => {
+            let level = Simd::ALL
+                .into_iter()
+                .find(|l| l.name() == name)
+                .unwrap_or_else(|| panic!("SNN_TRAIN_SIMD={name}: expected baseline, avx2 or avx512"));
+            assert!(level.available(), "SNN_TRAIN_SIMD={name}: this CPU does not support it");
+            level
+        }
+        Err(_) => Simd::ALL.into_iter().rev().find(|l| l.available()).expect("baseline is always available"),
+    })
+}
+
+/// Defines a function compiled once per [`Simd`] level (the body is copied, so closures in
+/// it — rayon's tasks — get the level's instructions too) that runs the [`level`] clone.
+macro_rules! clones {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty $body:block) => {
+        $(#[$meta])*
+        $vis fn $name($($arg: $ty),*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f")]
+            fn avx512($($arg: $ty),*) -> $ret $body
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            fn avx2($($arg: $ty),*) -> $ret $body
+            fn baseline($($arg: $ty),*) -> $ret $body
+            match $crate::simd::level() {
+                // SAFETY: `level` reports only levels the CPU supports.
+                #[cfg(target_arch = "x86_64")]
+                $crate::simd::Simd::Avx512 => unsafe { avx512($($arg),*) },
+                // SAFETY: as above.
+                #[cfg(target_arch = "x86_64")]
+                $crate::simd::Simd::Avx2 => unsafe { avx2($($arg),*) },
+                _ => baseline($($arg),*),
+            }
+        }
+    };
+}
+pub(crate) use clones;
+
+/// The operands of a product `C[i, j] (+)= Σ_p A(i, p)·B(p, j)`: `A(i, p)` at
+/// `a[i·a_row + p·a_col]`, `B(p, j)` at `b[p·b_row + j·b_col]`, `C` row-major `[m, n]`.
+#[derive(Clone, Copy)]
+struct Operands {
+    m: usize,
+    n: usize,
+    depth: usize,
+    a: *const f32,
+    a_row: usize,
+    a_col: usize,
+    b: *const f32,
+    b_row: usize,
+    b_col: usize,
+    c: *mut f32,
+}
+
+/// Depth per pass: the `A` and `B` rows of a pass stay in L2. Outputs are stored and
+/// reloaded between passes, which is exact, so the blocking does not change the order.
+const DEPTH_BLOCK: usize = 256;
+
+/// Rows per tile.
+const MR: usize = 4;
+
+/// The widest tile, in columns.
+const MAX_NR: usize = 32;
+
+/// One `R × NR` tile of `C` at `(i, j)`, depths `p0..p1`, added to `C` (or written, when
+/// `fresh`), with `B(p, j + c)` at `b[(p − p0)·ldb + c]`. The `NR` columns are independent
+/// lanes; each output's sum runs `p` ascending.
+///
+/// # Safety
+/// The tile and the `A` and `B` elements it reads lie inside their buffers.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile<const R: usize, const NR: usize>(
+    o: &Operands,
+    i: usize,
+    j: usize,
+    (p0, p1): (usize, usize),
+    b: *const f32,
+    ldb: usize,
+    fresh: bool,
+) {
+    let mut acc = [[0.0_f32; NR]; R];
+    // SAFETY (whole body): rows i..i+R, columns j..j+NR and depths p0..p1 are in bounds.
+    unsafe {
+        if !fresh {
+            for (r, row) in acc.iter_mut().enumerate() {
+                row.copy_from_slice(std::slice::from_raw_parts(o.c.add((i + r) * o.n + j), NR));
+            }
+        }
+        for p in p0..p1 {
+            let b: [f32; NR] = *b.add((p - p0) * ldb).cast::<[f32; NR]>();
+            for (r, row) in acc.iter_mut().enumerate() {
+                let a = *o.a.add((i + r) * o.a_row + p * o.a_col);
+                for (c, b) in row.iter_mut().zip(&b) {
+                    *c += a * b;
+                }
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            std::slice::from_raw_parts_mut(o.c.add((i + r) * o.n + j), NR).copy_from_slice(row);
+        }
+    }
+}
+
+/// One depth pass: columns in tiles of each width in turn (`B` packed contiguous first
+/// when it is not), rows in tiles of [`MR`] and one shorter tile for the rest.
+macro_rules! columns {
+    ($o:expr, $depths:expr, $fresh:expr, $($nr:literal),+) => {{
+        let (o, (p0, p1)) = ($o, $depths);
+        let mut packed = [0.0_f32; DEPTH_BLOCK * MAX_NR];
+        let mut j = 0;
+        $(
+            while o.n - j >= $nr {
+                let (b, ldb) = if o.b_col == 1 {
+                    (o.b.add(p0 * o.b_row + j), o.b_row)
+                } else {
+                    for c in 0..$nr {
+                        for p in p0..p1 {
+                            packed[(p - p0) * $nr + c] = *o.b.add(p * o.b_row + (j + c) * o.b_col);
+                        }
+                    }
+                    (packed.as_ptr(), $nr)
+                };
+                let mut i = 0;
+                while i + MR <= o.m {
+                    tile::<MR, $nr>(o, i, j, (p0, p1), b, ldb, $fresh);
+                    i += MR;
+                }
+                match o.m - i {
+                    0 => {}
+                    1 => tile::<1, $nr>(o, i, j, (p0, p1), b, ldb, $fresh),
+                    2 => tile::<2, $nr>(o, i, j, (p0, p1), b, ldb, $fresh),
+                    _ => tile::<3, $nr>(o, i, j, (p0, p1), b, ldb, $fresh),
+                }
+                j += $nr;
+            }
+        )+
+        debug_assert_eq!(j, o.n);
+    }};
+}
+
+/// Runs `pass(p0, p1, fresh)` over the depth in blocks of [`DEPTH_BLOCK`].
+#[inline(always)]
+fn passes(depth: usize, fresh: bool, mut pass: impl FnMut(usize, usize, bool)) {
+    for p0 in (0..depth).step_by(DEPTH_BLOCK) {
+        pass(p0, (p0 + DEPTH_BLOCK).min(depth), fresh && p0 == 0);
+    }
+}
+
+// Tile widths: `MR × NR` accumulators use about half of each level's vector registers.
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn product_avx512(o: &Operands, fresh: bool) {
+    // SAFETY: forwarded.
+    passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 32, 16, 8, 4, 1) });
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn product_avx2(o: &Operands, fresh: bool) {
+    // SAFETY: forwarded.
+    passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 16, 8, 4, 1) });
+}
+
+/// # Safety
+/// As for [`tile`], for the whole product.
+unsafe fn product_baseline(o: &Operands, fresh: bool) {
+    // SAFETY: forwarded.
+    passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 8, 4, 1) });
+}
+
+/// Runs the product at `level`; an empty depth with `fresh` zeroes `C`.
+fn run(level: Simd, o: Operands, fresh: bool) {
+    if o.m == 0 || o.n == 0 {
+        return;
+    }
+    if o.depth == 0 {
+        if fresh {
+            // SAFETY: `C` holds m·n elements.
+            unsafe { std::slice::from_raw_parts_mut(o.c, o.m * o.n) }.fill(0.0);
+        }
+        return;
+    }
+    assert!(level.available(), "{level:?} is not available on this CPU");
+    // SAFETY: the callers checked the buffer sizes; the level is supported.
+    unsafe {
+        match level {
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => product_avx512(&o, fresh),
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => product_avx2(&o, fresh),
+            _ => product_baseline(&o, fresh),
+        }
+    }
+}
+
+/// `c ← a·b (+ c when accumulate)` for row-major `a: [m, k]`, `b: [k, n]` (stored `[n, k]`
+/// when `b_transposed`), `c: [m, n]`, at `level`. Same bits at every level, and for either
+/// storage of `b`.
+pub fn gemm_at(
+    level: Simd,
+    (m, k, n): (usize, usize, usize),
+    a: &[f32],
+    b: &[f32],
+    b_transposed: bool,
+    accumulate: bool,
+    c: &mut [f32],
+) {
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n, "gemm operand sizes");
+    let (b_row, b_col) = if b_transposed { (1, k) } else { (n, 1) };
+    let o =
+        Operands { m, n, depth: k, a: a.as_ptr(), a_row: k, a_col: 1, b: b.as_ptr(), b_row, b_col, c: c.as_mut_ptr() };
+    run(level, o, !accumulate);
+}
+
+/// [`gemm_at`] at the process's [`level`].
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], b_transposed: bool, accumulate: bool, c: &mut [f32]) {
+    gemm_at(level(), (m, k, n), a, b, b_transposed, accumulate, c);
+}
+
+/// `c ← aᵀ·b + c` for row-major `a: [rows, m]`, `b: [rows, n]`, `c: [m, n]`: the sum over
+/// rows, ascending, of the outer products `a[r]ᵀ b[r]`, at `level`.
+pub fn gemm_sum_outer_at(level: Simd, rows: usize, m: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+    assert!(a.len() >= rows * m && b.len() >= rows * n && c.len() >= m * n, "gemm operand sizes");
+    let o = Operands {
+        m,
+        n,
+        depth: rows,
+        a: a.as_ptr(),
+        a_row: 1,
+        a_col: m,
+        b: b.as_ptr(),
+        b_row: n,
+        b_col: 1,
+        c: c.as_mut_ptr(),
+    };
+    run(level, o, false);
+}
+
+/// [`gemm_sum_outer_at`] at the process's [`level`].
+pub fn gemm_sum_outer(rows: usize, m: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+    gemm_sum_outer_at(level(), rows, m, n, a, b, c);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The order the products promise, written out plainly.
+    fn naive(m: usize, k: usize, n: usize, a: impl Fn(usize, usize) -> f32, b: &[f32], c: &mut [f32]) {
+        for i in 0..m {
+            for j in 0..n {
+                let mut acc = c[i * n + j];
+                for p in 0..k {
+                    acc += a(i, p) * b[p * n + j];
+                }
+                c[i * n + j] = acc;
+            }
+        }
+    }
+
+    fn values(len: usize, seed: u32) -> Vec<f32> {
+        // Irregular magnitudes, so that a different order or an FMA would change bits.
+        (0..len)
+            .map(|k| ((k as f32 * 0.618 + seed as f32).sin() * 1.7).powi(3) * 1e3_f32.powf((k % 5) as f32 - 2.0))
+            .collect()
+    }
+
+    #[test]
+    fn every_level_computes_the_naive_order_bit_for_bit() {
+        // Sizes with every tile width and row tail; a depth over DEPTH_BLOCK.
+        for (m, k, n) in [(1, 1, 1), (7, 5, 3), (16, 150, 150), (9, 300, 61), (3, 600, 150), (33, 6, 47), (5, 0, 4)] {
+            let (a, b, c0) = (values(m * k, 1), values(k * n, 2), values(m * n, 3));
+            let b_by_column: Vec<f32> = (0..n * k).map(|x| b[(x % k) * n + x / k]).collect();
+            let mut fresh = vec![0.0; m * n];
+            naive(m, k, n, |i, p| a[i * k + p], &b, &mut fresh);
+            let mut added = c0.clone();
+            naive(m, k, n, |i, p| a[i * k + p], &b, &mut added);
+            let mut outer = c0.clone();
+            // aᵀ with a read as [k, m]: A(i, p) = a[p·m + i].
+            naive(m, k, n, |i, p| a[p * m + i], &b, &mut outer);
+            for level in Simd::ALL.into_iter().filter(|l| l.available()) {
+                let mut c = vec![f32::NAN; m * n];
+                gemm_at(level, (m, k, n), &a, &b, false, false, &mut c);
+                assert_eq!(bits(&c), bits(&fresh), "{level:?} {m}×{k}×{n}");
+                let mut c = vec![f32::NAN; m * n];
+                gemm_at(level, (m, k, n), &a, &b_by_column, true, false, &mut c);
+                assert_eq!(bits(&c), bits(&fresh), "{level:?} {m}×{k}×{n}, b stored transposed");
+                let mut c = c0.clone();
+                gemm_at(level, (m, k, n), &a, &b, false, true, &mut c);
+                assert_eq!(bits(&c), bits(&added), "{level:?} {m}×{k}×{n} accumulating");
+                let mut c = c0.clone();
+                gemm_sum_outer_at(level, k, m, n, &a, &b, &mut c);
+                assert_eq!(bits(&c), bits(&outer), "{level:?} {m}×{k}×{n} outer");
+            }
+        }
+    }
+
+    fn bits(values: &[f32]) -> Vec<u32> {
+        values.iter().map(|v| v.to_bits()).collect()
+    }
+}
