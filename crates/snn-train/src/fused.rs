@@ -3,7 +3,9 @@
 //! Each op copies its inputs to host buffers, runs [`crate::kernel`] (projection and time
 //! loop), and returns the layer's output as one tensor; its backward runs the kernel's BPTT
 //! and registers a gradient for every tracked input. On a device without autodiff only the
-//! forward runs. The ops work on any device whose inner backend is Flex or NdArray (the CPU
+//! forward runs. [`linear`] does the same for the time-distributed linear layers (the
+//! readout), so that every product of a training step goes through [`crate::simd::gemm`].
+//! The ops work on any device whose inner backend is Flex or NdArray (the CPU
 //! backends this crate enables); the loop itself always runs on the host.
 
 #[allow(deprecated)]
@@ -17,6 +19,7 @@ use burn::backend::{Autodiff, Backend, DispatchDevice, DispatchKindConversion, F
 use burn::tensor::{DispatchTensor, GradientCheckpointingStrategy, Tensor, TensorData};
 
 use crate::kernel::{self, Dims, InputKind, LifParams, LifTrace};
+use crate::simd;
 
 /// A backend primitive as a host vector (row-major).
 fn to_host<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
@@ -354,5 +357,105 @@ pub fn relu_rnn_layer(input: Tensor<3>, input_weight: Tensor<2>, recurrent: Tens
         DispatchDevice::NdArray(_) => on::<NdArray>(input, input_weight, recurrent),
         #[allow(unreachable_patterns)]
         other => panic!("the fused ReLU layer runs on the CPU backends (Flex, NdArray), not {other:?}"),
+    }
+}
+
+#[derive(Debug)]
+struct LinearBackward;
+
+/// Parents: input `[batch, steps, inputs]`, weight `[outputs, inputs]`; the state keeps both.
+impl<B: Backend> Backward<B, 2> for LinearBackward {
+    type State = (FloatTensor<B>, FloatTensor<B>);
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let (input, weight) = ops.state;
+        let grad_output = grads.consume::<B>(&ops.node);
+        let device = grad_output.device();
+        let dims = dims_of(&input, &weight);
+        let (rows, m, n) = (dims.batch * dims.steps, dims.inputs, dims.neurons);
+        let grad_output = to_host::<B>(grad_output);
+        if ops.parents[0].is_some() {
+            // dL/dx = δ·W
+            let mut grad_input = vec![0.0; rows * m];
+            simd::gemm(rows, n, m, &grad_output, &to_host::<B>(weight), false, false, &mut grad_input);
+            register!(B, ops, grads, &device, 0, grad_input, &[dims.batch, dims.steps, m]);
+        }
+        if ops.parents[1].is_some() {
+            // dL/dW = δᵀ·x, summed over rows in order
+            let mut grad_weight = vec![0.0; n * m];
+            simd::gemm_sum_outer(rows, n, m, &grad_output, &to_host::<B>(input), &mut grad_weight);
+            register!(B, ops, grads, &device, 1, grad_weight, &[n, m]);
+        }
+    }
+}
+
+/// `x·Wᵀ` for every row of `input`, on the host. A narrow output (the readout's few
+/// channels) is computed transposed, `W·xᵀ`, so that the product vectorises across rows;
+/// each output's sum is the same either way.
+fn linear_forward<B: Backend>(input: FloatTensor<B>, weight: FloatTensor<B>) -> FloatTensor<B> {
+    let device = input.device();
+    let dims = dims_of(&input, &weight);
+    let (rows, m, n) = (dims.batch * dims.steps, dims.inputs, dims.neurons);
+    let (input, weight) = (to_host::<B>(input), to_host::<B>(weight));
+    let output = if n >= 16 {
+        let mut output = vec![0.0; rows * n];
+        simd::gemm(rows, m, n, &input, &weight, true, false, &mut output);
+        output
+    } else {
+        let mut transposed = vec![0.0; n * rows];
+        simd::gemm(n, m, rows, &weight, &input, true, false, &mut transposed);
+        kernel::transpose(&transposed, n, rows)
+    };
+    from_host::<B, 3>(output, [dims.batch, dims.steps, n], &device)
+}
+
+fn linear_autodiff<B: Backend, C: CheckpointStrategy>(
+    input: FloatTensor<Autodiff<B, C>>,
+    weight: FloatTensor<Autodiff<B, C>>,
+) -> FloatTensor<Autodiff<B, C>> {
+    let (input, input_node) = input.into_parts();
+    let (weight, weight_node) = weight.into_parts();
+    let output = linear_forward::<B>(input.clone(), weight.clone());
+    match LinearBackward.prepare::<C>([input_node, weight_node]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish((input, weight), output),
+        OpsKind::UnTracked(prep) => prep.finish(output),
+    }
+}
+
+/// `[batch, steps, inputs] × [outputs, inputs]ᵀ → [batch, steps, outputs]`, forward and
+/// backward through [`simd::gemm`], so that no training product depends on the CPU (Burn's
+/// matmul picks its kernel and blocking at run time).
+pub fn linear(input: Tensor<3>, weight: Tensor<2>) -> Tensor<3> {
+    fn on<B: Backend>(input: Tensor<3>, weight: Tensor<2>) -> Tensor<3>
+    where
+        DispatchTensor: DispatchKindConversion<B>
+            + DispatchKindConversion<Autodiff<B, NoCheckpointing>>
+            + DispatchKindConversion<Autodiff<B, BalancedCheckpointing>>,
+    {
+        let device = input.device();
+        macro_rules! tracked {
+            ($inner:ty, $C:ty) => {{
+                let input = input.try_into_primitive::<Autodiff<$inner, $C>>().expect("one device");
+                let weight = weight.try_into_primitive::<Autodiff<$inner, $C>>().expect("one device");
+                Tensor::from_primitive::<Autodiff<$inner, $C>>(linear_autodiff::<$inner, $C>(input, weight))
+            }};
+        }
+        dispatch!(
+            B,
+            device,
+            {
+                let input = input.try_into_primitive::<B>().expect("one device");
+                let weight = weight.try_into_primitive::<B>().expect("one device");
+                Tensor::from_primitive::<B>(linear_forward::<B>(input, weight))
+            },
+            tracked
+        )
+    }
+    match input.device().without_autodiff().as_dispatch() {
+        DispatchDevice::Flex(_) => on::<Flex>(input, weight),
+        #[allow(deprecated)]
+        DispatchDevice::NdArray(_) => on::<NdArray>(input, weight),
+        #[allow(unreachable_patterns)]
+        other => panic!("the fused linear layer runs on the CPU backends (Flex, NdArray), not {other:?}"),
     }
 }

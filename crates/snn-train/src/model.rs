@@ -192,8 +192,12 @@ impl NetworkConfig {
     }
 }
 
-/// `[batch, steps, in] × [out, in]ᵀ → [batch, steps, out]`: one matmul for all steps.
-fn project(x: Tensor<3>, weight: Tensor<2>) -> Tensor<3> {
+/// `[batch, steps, in] × [out, in]ᵀ → [batch, steps, out]`: one product for all steps, fused
+/// (CPU-independent bits, see [`crate::simd`]) or, for the reference, Burn's matmul.
+fn project(x: Tensor<3>, weight: Tensor<2>, mode: Loop) -> Tensor<3> {
+    if mode == Loop::Fused {
+        return fused::linear(x, weight);
+    }
     let [batch, steps, inputs] = x.dims();
     let outputs = weight.dims()[0];
     x.reshape([batch * steps, inputs]).matmul(weight.transpose()).reshape([batch, steps, outputs])
@@ -222,7 +226,7 @@ impl SpikingLayer {
                 fused::lif_layer(inputs, input_kind, slope)
             }
             Loop::Reference(spike) => {
-                let current = project(x, self.input_weight.val());
+                let current = project(x, self.input_weight.val(), mode);
                 neuron::lif_reference(current, current_leak, voltage_leak, threshold, recurrent, spike)
             }
         }
@@ -232,9 +236,11 @@ impl SpikingLayer {
 impl ReluLayer {
     fn forward(&self, x: Tensor<3>, mode: Loop) -> Tensor<3> {
         match (&self.recurrent_weight, mode) {
-            (None, _) => relu(project(x, self.input_weight.val())),
+            (None, _) => relu(project(x, self.input_weight.val(), mode)),
             (Some(r), Loop::Fused) => fused::relu_rnn_layer(x, self.input_weight.val(), r.val()),
-            (Some(r), Loop::Reference(_)) => neuron::relu_rnn_reference(project(x, self.input_weight.val()), r.val()),
+            (Some(r), Loop::Reference(_)) => {
+                neuron::relu_rnn_reference(project(x, self.input_weight.val(), mode), r.val())
+            }
         }
     }
 }
@@ -258,7 +264,7 @@ impl Network {
             };
             hidden.push(h.clone());
         }
-        Forward { output: project(h, self.readout.val()), hidden }
+        Forward { output: project(h, self.readout.val(), mode), hidden }
     }
 
     /// Number of trainable values.
