@@ -511,9 +511,15 @@ mod tests {
     #[test]
     fn recurrent_spikes_feed_the_next_step() {
         // Neuron 0 spikes at t = 0 and, through R[1][0] = 2, makes neuron 1 spike at t = 1.
-        let dims = Dims { batch: 1, steps: 2, inputs: 2, neurons: 2 };
+        // One input spike in 2 steps × 9 inputs: the event-driven projection.
+        let dims = Dims { batch: 1, steps: 2, inputs: 9, neurons: 2 };
+        let mut input = vec![0.0; dims.input_len()];
+        input[0] = 1.0;
+        assert!(event_driven(InputKind::Spikes, &input));
+        let mut input_weight = vec![0.0; 18];
+        (input_weight[0], input_weight[10]) = (1.0, 1.0);
         let params = LifParams {
-            input_weight: &[1.0, 0.0, 0.0, 1.0],
+            input_weight: &input_weight,
             input_kind: InputKind::Spikes,
             current_leak: &[0.0, 0.0],
             voltage_leak: &[0.0, 0.0],
@@ -521,37 +527,54 @@ mod tests {
             recurrent: Some(&[0.0, 0.0, 2.0, 0.0]),
             surrogate_slope: 30.0,
         };
-        let trace = lif_forward(dims, &[1.0, 0.0, 0.0, 0.0], &params);
+        let trace = lif_forward(dims, &input, &params);
         assert_eq!(trace.spikes, vec![1.0, 0.0, 0.0, 1.0]);
     }
 
+    /// The event-driven projections (spike input below [`EVENT_DRIVEN_MAX_DENSITY`]) against
+    /// the same layer with its input declared dense, which takes the dense product.
     #[test]
-    fn spike_and_dense_projections_agree() {
-        let dims = Dims { batch: 3, steps: 5, inputs: 4, neurons: 3 };
-        let input: Vec<f32> = (0..dims.input_len()).map(|k| ((k * 7) % 3 == 0) as u8 as f32).collect();
-        let weight: Vec<f32> = (0..12).map(|k| (k as f32 * 0.37).sin()).collect();
+    fn event_driven_and_dense_projections_agree() {
+        let dims = Dims { batch: 3, steps: 40, inputs: 25, neurons: 7 };
+        // About 8% of the inputs spike, scattered (a multiplicative hash of the index).
+        let input: Vec<f32> = (0..dims.input_len())
+            .map(|k| (((k as u32).wrapping_mul(2_654_435_761) >> 16) % 100 < 8) as u8 as f32)
+            .collect();
+        let density = input.iter().sum::<f32>() / input.len() as f32;
+        assert!(density > 0.05 && event_driven(InputKind::Spikes, &input), "density {density}");
+        let weight: Vec<f32> = (0..dims.neurons * dims.inputs).map(|k| (k as f32 * 0.37).sin() + 0.3).collect();
+        let recurrent: Vec<f32> = (0..dims.neurons * dims.neurons).map(|k| (k as f32 * 0.91).cos() * 0.2).collect();
         let params = |input_kind| LifParams {
             input_weight: &weight,
             input_kind,
-            current_leak: &[0.8, 0.7, 0.9],
-            voltage_leak: &[0.8, 0.9, 0.6],
-            threshold: &[0.3, 0.4, 0.5],
-            recurrent: None,
+            current_leak: &[0.8, 0.7, 0.9, 0.6, 0.85, 0.75, 0.5],
+            voltage_leak: &[0.8, 0.9, 0.6, 0.7, 0.95, 0.5, 0.8],
+            threshold: &[0.3, 0.4, 0.5, 0.35, 0.45, 0.6, 0.25],
+            recurrent: Some(&recurrent),
             surrogate_slope: 30.0,
         };
         let (dense, sparse) = (
             lif_forward(dims, &input, &params(InputKind::Dense)),
             lif_forward(dims, &input, &params(InputKind::Spikes)),
         );
+        let rate = sparse.spikes.iter().sum::<f32>() / sparse.spikes.len() as f32;
+        assert!(rate > 0.02, "the layer spikes ({rate})");
+        let close = |a: &[f32], b: &[f32], what: &str| {
+            let scale = b.iter().fold(0.0_f32, |m, v| m.max(v.abs()));
+            for (k, (x, y)) in a.iter().zip(b).enumerate() {
+                assert!((x - y).abs() <= 1e-5 * scale.max(1.0), "{what}[{k}]: {x} vs {y}");
+            }
+        };
         assert_eq!(dense.spikes, sparse.spikes);
+        close(&sparse.current, &dense.current, "current");
         let g: Vec<f32> = (0..dims.len()).map(|k| (k as f32).cos()).collect();
         let (a, b) = (
             lif_backward(dims, &input, &g, &params(InputKind::Dense), &dense, true),
             lif_backward(dims, &input, &g, &params(InputKind::Spikes), &sparse, true),
         );
-        for (x, y) in a.input_weight.iter().zip(&b.input_weight) {
-            assert!((x - y).abs() < 1e-5);
-        }
+        assert!(b.input_weight.iter().filter(|v| **v != 0.0).count() > b.input_weight.len() / 2);
+        close(&b.input_weight, &a.input_weight, "input weight gradient");
+        close(&b.input, &a.input, "input gradient");
     }
 
     #[test]

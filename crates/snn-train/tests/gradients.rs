@@ -80,6 +80,22 @@ fn loss(model: &Network, mode: Loop, x: &Tensor<3>, y: &Tensor<3>, pearson: bool
     config.loss(model.forward_with(x.clone(), mode).output, y.clone())
 }
 
+/// The fused network's loss and every gradient against the op-by-op reference.
+fn assert_fused_matches_reference(model: &Network, x: &Tensor<3>, y: &Tensor<3>, pearson: bool, case: &str) {
+    let slope = SpikeFunction::Surrogate { slope: model.surrogate_slope };
+    let fused = loss(model, Loop::Fused, x, y, pearson);
+    let reference = loss(model, Loop::Reference(slope), x, y, pearson);
+    let (lf, lr) = (fused.clone().into_scalar::<f32>(), reference.clone().into_scalar::<f32>());
+    assert!((lf - lr).abs() <= 1e-5 * lr.abs().max(1.0), "{case}: loss {lf} vs {lr}");
+    let (gf, gr) = (gradients(model, fused), gradients(model, reference));
+    let names = model.parameters();
+    for ((name, _), (a, b)) in names.iter().zip(gf.iter().zip(&gr)) {
+        let error = relative_error(a, b);
+        assert!(error <= 1e-4, "{case}: gradient of {name} differs by {error:e}");
+        assert!(b.iter().any(|v| *v != 0.0), "{case}: gradient of {name} is all zero");
+    }
+}
+
 #[test]
 fn fused_kernels_match_the_reference_loss_and_every_gradient() {
     let device = device();
@@ -95,18 +111,50 @@ fn fused_kernels_match_the_reference_loss_and_every_gradient() {
         // Inputs strong enough that the spiking layers spike often (not a silent network).
         let x = random_tensor([3, 60, 3], &mut rng, -1.0, 3.0, &device);
         let y = random_tensor([3, 60, 2], &mut rng, -1.0, 1.0, &device);
-        let slope = SpikeFunction::Surrogate { slope: model.surrogate_slope };
-        let fused = loss(&model, Loop::Fused, &x, &y, pearson);
-        let reference = loss(&model, Loop::Reference(slope), &x, &y, pearson);
-        let (lf, lr) = (fused.clone().into_scalar::<f32>(), reference.clone().into_scalar::<f32>());
-        assert!((lf - lr).abs() <= 1e-5 * lr.abs().max(1.0), "seed {seed}: loss {lf} vs {lr}");
-        let (gf, gr) = (gradients(&model, fused), gradients(&model, reference));
-        let names = model.parameters();
-        for ((name, _), (a, b)) in names.iter().zip(gf.iter().zip(&gr)) {
-            let error = relative_error(a, b);
-            assert!(error <= 1e-4, "seed {seed} {neuron:?}: gradient of {name} differs by {error:e}");
-            assert!(b.iter().any(|v| *v != 0.0), "seed {seed}: gradient of {name} is all zero");
-        }
+        assert_fused_matches_reference(&model, &x, &y, pearson, &format!("seed {seed} {neuron:?}"));
+    }
+}
+
+/// Spike rates of each hidden layer per sequence, `[layer][sequence]`.
+fn rates(model: &Network, x: &Tensor<3>) -> Vec<Vec<f32>> {
+    let forward = model.forward_with(x.clone(), Loop::Fused);
+    forward.hidden.into_iter().map(|h| h.mean_dim(2).mean_dim(1).into_data().try_into_vec::<f32>().unwrap()).collect()
+}
+
+/// Spike trains below the kernel's event-driven density switch (12%): the second layer's
+/// input projection and both layers' weight gradients take the event-driven branches.
+#[test]
+fn sparse_spiking_layers_match_the_reference() {
+    let device = device();
+    // A high threshold (3 after the relu) and weak inputs: a few percent of spikes.
+    let config = NetworkConfig {
+        neuron: NeuronKind::Spiking,
+        hidden: vec![30, 24],
+        recurrent: vec![false, true],
+        surrogate_slope: 30.0,
+        leak_init: [1.5, 0.5],
+        threshold_init: 3.0,
+    };
+    let model = config.init(3, 2, 31, &device);
+    let mut rng = StdRng::seed_from_u64(31);
+    let x = random_tensor([3, 80, 3], &mut rng, -1.5, 1.5, &device);
+    let y = random_tensor([3, 80, 2], &mut rng, -1.0, 1.0, &device);
+    let rates = rates(&model, &x);
+    assert!(rates.iter().flatten().all(|r| *r > 0.0 && *r < 0.12), "spike rates per layer and sequence {rates:?}");
+    assert_fused_matches_reference(&model, &x, &y, true, "sparse");
+}
+
+/// A batch of 20, more than one of the kernel's 16-sequence chunks: the partial gradients
+/// of the chunks are summed.
+#[test]
+fn a_batch_of_several_chunks_matches_the_reference() {
+    let device = device();
+    for (seed, neuron) in [(41, NeuronKind::Spiking), (42, NeuronKind::Relu)] {
+        let model = network(neuron, vec![10, 8], vec![false, true], seed, &device);
+        let mut rng = StdRng::seed_from_u64(seed);
+        let x = random_tensor([20, 30, 3], &mut rng, -1.0, 3.0, &device);
+        let y = random_tensor([20, 30, 2], &mut rng, -1.0, 1.0, &device);
+        assert_fused_matches_reference(&model, &x, &y, true, &format!("batch 20 {neuron:?}"));
     }
 }
 
