@@ -10,7 +10,7 @@
 //! likewise. Dense products go through [`crate::simd::gemm`].
 //!
 //! The kernels are compiled for each [`crate::simd::Simd`] level and run the process's
-//! level; every level gives the same bits (fixed summation order, no FMA).
+//! level; every level gives the same bits (fixed summation order, see [`crate::simd`]).
 //!
 //! Layout is batch-major, `[batch, steps, features]`, so that batch elements — independent
 //! through time — run in parallel on fixed chunks stepped in lockstep; partial gradients are

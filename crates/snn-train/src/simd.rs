@@ -1,12 +1,13 @@
 //! The instruction set the kernels run on, and the one matrix product they all use.
 //!
-//! Training must give the same bits on any x86-64 CPU. A float sum depends on its order, and
-//! a fused multiply-add rounds once where a multiply then an add rounds twice, so library
-//! GEMMs that pick a kernel (FMA or not, blocking by cache size) at run time give
-//! CPU-dependent results. [`gemm`] fixes each output's order — `c + a₀b₀ + a₁b₁ + …`, k
-//! ascending, multiply then add — and vectorises only across output columns, so every
-//! instruction set computes the same operations. Rust never contracts `a * b + c` into an
-//! FMA, so the kernels compiled through [`clones!`] agree across instruction sets too.
+//! Training must give the same bits on any x86-64 CPU. A float sum depends on its order,
+//! and library GEMMs pick their kernel (FMA or a multiply then an add) and their blocking at
+//! run time, by CPU. [`gemm`] fixes each output's arithmetic: `c ← fma(a_p, b_p, c)` for p
+//! ascending, vectorised only across output columns. A fused multiply-add is exactly
+//! rounded (IEEE 754), so the AVX2 and AVX-512 instructions and the baseline's `fmaf`
+//! (glibc's, in software on a CPU without FMA: correct, but far slower) agree bit for bit.
+//! The rest of the kernels never use FMA (Rust does not contract `a * b + c`), so their
+//! clones ([`clones!`]) agree across instruction sets too.
 //!
 //! The instruction set is the best the CPU has, or what `SNN_TRAIN_SIMD` (`baseline`,
 //! `avx2`, `avx512`) forces; it is read once per process (tests force each in a subprocess).
@@ -18,7 +19,7 @@ use std::sync::OnceLock;
 pub enum Simd {
     /// x86-64 baseline (SSE2), or the target's default elsewhere.
     Baseline,
-    /// AVX2 (with FMA available, which the kernels do not use).
+    /// AVX2 and FMA.
     Avx2,
     /// AVX-512F.
     Avx512,
@@ -112,18 +113,15 @@ struct Operands {
 }
 
 /// Depth per pass: the `A` and `B` rows of a pass stay in L2. Outputs are stored and
-/// reloaded between passes, which is exact, so the blocking does not change the order.
+/// reloaded between passes, which is exact, so the blocking does not change the result.
 const DEPTH_BLOCK: usize = 256;
-
-/// Rows per tile.
-const MR: usize = 4;
 
 /// The widest tile, in columns.
 const MAX_NR: usize = 32;
 
 /// One `R × NR` tile of `C` at `(i, j)`, depths `p0..p1`, added to `C` (or written, when
 /// `fresh`), with `B(p, j + c)` at `b[(p − p0)·ldb + c]`. The `NR` columns are independent
-/// lanes; each output's sum runs `p` ascending.
+/// lanes; each output is one chain of fused multiply-adds, `p` ascending.
 ///
 /// # Safety
 /// The tile and the `A` and `B` elements it reads lie inside their buffers.
@@ -151,7 +149,7 @@ unsafe fn tile<const R: usize, const NR: usize>(
             for (r, row) in acc.iter_mut().enumerate() {
                 let a = *o.a.add((i + r) * o.a_row + p * o.a_col);
                 for (c, b) in row.iter_mut().zip(&b) {
-                    *c += a * b;
+                    *c = a.mul_add(*b, *c);
                 }
             }
         }
@@ -162,9 +160,9 @@ unsafe fn tile<const R: usize, const NR: usize>(
 }
 
 /// One depth pass: columns in tiles of each width in turn (`B` packed contiguous first
-/// when it is not), rows in tiles of [`MR`] and one shorter tile for the rest.
+/// when it is not), rows in tiles of `$mr`, then of 4, 2 and 1 for the rest.
 macro_rules! columns {
-    ($o:expr, $depths:expr, $fresh:expr, $($nr:literal),+) => {{
+    ($o:expr, $depths:expr, $fresh:expr, $mr:literal, $($nr:literal),+) => {{
         let (o, (p0, p1)) = ($o, $depths);
         let mut packed = [0.0_f32; DEPTH_BLOCK * MAX_NR];
         let mut j = 0;
@@ -181,15 +179,20 @@ macro_rules! columns {
                     (packed.as_ptr(), $nr)
                 };
                 let mut i = 0;
-                while i + MR <= o.m {
-                    tile::<MR, $nr>(o, i, j, (p0, p1), b, ldb, $fresh);
-                    i += MR;
+                while o.m - i >= $mr {
+                    tile::<$mr, $nr>(o, i, j, (p0, p1), b, ldb, $fresh);
+                    i += $mr;
                 }
-                match o.m - i {
-                    0 => {}
-                    1 => tile::<1, $nr>(o, i, j, (p0, p1), b, ldb, $fresh),
-                    2 => tile::<2, $nr>(o, i, j, (p0, p1), b, ldb, $fresh),
-                    _ => tile::<3, $nr>(o, i, j, (p0, p1), b, ldb, $fresh),
+                if o.m - i >= 4 {
+                    tile::<4, $nr>(o, i, j, (p0, p1), b, ldb, $fresh);
+                    i += 4;
+                }
+                if o.m - i >= 2 {
+                    tile::<2, $nr>(o, i, j, (p0, p1), b, ldb, $fresh);
+                    i += 2;
+                }
+                if o.m > i {
+                    tile::<1, $nr>(o, i, j, (p0, p1), b, ldb, $fresh);
                 }
                 j += $nr;
             }
@@ -206,27 +209,28 @@ fn passes(depth: usize, fresh: bool, mut pass: impl FnMut(usize, usize, bool)) {
     }
 }
 
-// Tile widths: `MR × NR` accumulators use about half of each level's vector registers.
+// Tiles of `MR × NR` accumulators (the first two numbers) fill about half of each level's
+// vector registers; narrower tiles take the columns left over.
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn product_avx512(o: &Operands, fresh: bool) {
     // SAFETY: forwarded.
-    passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 32, 16, 8, 4, 1) });
+    passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 8, 32, 16, 8, 4, 2, 1) });
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn product_avx2(o: &Operands, fresh: bool) {
     // SAFETY: forwarded.
-    passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 16, 8, 4, 1) });
+    passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 6, 16, 8, 4, 2, 1) });
 }
 
 /// # Safety
 /// As for [`tile`], for the whole product.
 unsafe fn product_baseline(o: &Operands, fresh: bool) {
     // SAFETY: forwarded.
-    passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 8, 4, 1) });
+    passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 4, 8, 4, 2, 1) });
 }
 
 /// Runs the product at `level`; an empty depth with `fresh` zeroes `C`.
@@ -307,13 +311,13 @@ pub fn gemm_sum_outer(rows: usize, m: usize, n: usize, a: &[f32], b: &[f32], c: 
 mod tests {
     use super::*;
 
-    /// The order the products promise, written out plainly.
+    /// The arithmetic the products promise, written out plainly.
     fn naive(m: usize, k: usize, n: usize, a: impl Fn(usize, usize) -> f32, b: &[f32], c: &mut [f32]) {
         for i in 0..m {
             for j in 0..n {
                 let mut acc = c[i * n + j];
                 for p in 0..k {
-                    acc += a(i, p) * b[p * n + j];
+                    acc = a(i, p).mul_add(b[p * n + j], acc);
                 }
                 c[i * n + j] = acc;
             }
@@ -321,14 +325,15 @@ mod tests {
     }
 
     fn values(len: usize, seed: u32) -> Vec<f32> {
-        // Irregular magnitudes, so that a different order or an FMA would change bits.
+        // Irregular magnitudes, so that another order, or a multiply and an add, would
+        // change bits.
         (0..len)
             .map(|k| ((k as f32 * 0.618 + seed as f32).sin() * 1.7).powi(3) * 1e3_f32.powf((k % 5) as f32 - 2.0))
             .collect()
     }
 
     #[test]
-    fn every_level_computes_the_naive_order_bit_for_bit() {
+    fn every_level_computes_the_plain_fma_chain_bit_for_bit() {
         // Sizes with every tile width and row tail; a depth over DEPTH_BLOCK.
         for (m, k, n) in [(1, 1, 1), (7, 5, 3), (16, 150, 150), (9, 300, 61), (3, 600, 150), (33, 6, 47), (5, 0, 4)] {
             let (a, b, c0) = (values(m * k, 1), values(k * n, 2), values(m * n, 3));
