@@ -423,8 +423,8 @@ fn linear_autodiff<B: Backend, C: CheckpointStrategy>(
 }
 
 /// `[batch, steps, inputs] × [outputs, inputs]ᵀ → [batch, steps, outputs]`, forward and
-/// backward through [`simd::gemm`], so that no training product depends on the CPU (Burn's
-/// matmul picks its kernel and blocking at run time).
+/// backward through [`simd::gemm`], so that deterministic products cover every product of
+/// a training step (Burn's matmul picks its kernel and blocking by CPU).
 pub fn linear(input: Tensor<3>, weight: Tensor<2>) -> Tensor<3> {
     fn on<B: Backend>(input: Tensor<3>, weight: Tensor<2>) -> Tensor<3>
     where
@@ -453,9 +453,18 @@ pub fn linear(input: Tensor<3>, weight: Tensor<2>) -> Tensor<3> {
     }
     match input.device().without_autodiff().as_dispatch() {
         DispatchDevice::Flex(_) => on::<Flex>(input, weight),
+        // burn-ndarray: its host copies of shared tensors are slow (0.5 s a step), and its
+        // reductions depend on the CPU anyway.
         #[allow(deprecated)]
-        DispatchDevice::NdArray(_) => on::<NdArray>(input, weight),
+        DispatchDevice::NdArray(_) => burn_linear(input, weight),
         #[allow(unreachable_patterns)]
         other => panic!("the fused linear layer runs on the CPU backends (Flex, NdArray), not {other:?}"),
     }
+}
+
+/// [`linear`] with Burn's matmul: one product for all steps.
+pub fn burn_linear(input: Tensor<3>, weight: Tensor<2>) -> Tensor<3> {
+    let [batch, steps, inputs] = input.dims();
+    let outputs = weight.dims()[0];
+    input.reshape([batch * steps, inputs]).matmul(weight.transpose()).reshape([batch, steps, outputs])
 }

@@ -10,7 +10,8 @@
 //! likewise. Dense products go through [`crate::simd::gemm`].
 //!
 //! The kernels are compiled for each [`crate::simd::Simd`] level and run the process's
-//! level; every level gives the same bits (fixed summation order, see [`crate::simd`]).
+//! level; with deterministic products (`SNN_TRAIN_DETERMINISTIC=1`, see [`crate::simd`])
+//! every level gives the same bits.
 //!
 //! Layout is batch-major, `[batch, steps, features]`, so that batch elements — independent
 //! through time — run in parallel on fixed chunks stepped in lockstep; partial gradients are

@@ -193,14 +193,12 @@ impl NetworkConfig {
 }
 
 /// `[batch, steps, in] × [out, in]ᵀ → [batch, steps, out]`: one product for all steps, fused
-/// (CPU-independent bits, see [`crate::simd`]) or, for the reference, Burn's matmul.
+/// (through [`crate::simd::gemm`]) or, for the reference, Burn's matmul.
 fn project(x: Tensor<3>, weight: Tensor<2>, mode: Loop) -> Tensor<3> {
-    if mode == Loop::Fused {
-        return fused::linear(x, weight);
+    match mode {
+        Loop::Fused => fused::linear(x, weight),
+        Loop::Reference(_) => fused::burn_linear(x, weight),
     }
-    let [batch, steps, inputs] = x.dims();
-    let outputs = weight.dims()[0];
-    x.reshape([batch * steps, inputs]).matmul(weight.transpose()).reshape([batch, steps, outputs])
 }
 
 impl SpikingLayer {

@@ -9,8 +9,13 @@
 //! The rest of the kernels never use FMA (Rust does not contract `a * b + c`), so their
 //! clones ([`clones!`]) agree across instruction sets too.
 //!
+//! That cost 9–13% of an estimator training step on this (shared, noisy) machine, at or over
+//! the project's 10% budget, so it is opt-in: `SNN_TRAIN_DETERMINISTIC=1`; by default the
+//! products run `matrixmultiply`, whose bits depend on the CPU ([`Products`]).
+//!
 //! The instruction set is the best the CPU has, or what `SNN_TRAIN_SIMD` (`baseline`,
-//! `avx2`, `avx512`) forces; it is read once per process (tests force each in a subprocess).
+//! `avx2`, `avx512`) forces; both variables are read once per process (tests force each
+//! level in a subprocess).
 
 use std::sync::OnceLock;
 
@@ -164,13 +169,15 @@ unsafe fn tile<const R: usize, const NR: usize>(
 macro_rules! columns {
     ($o:expr, $depths:expr, $fresh:expr, $mr:literal, $($nr:literal),+) => {{
         let (o, (p0, p1)) = ($o, $depths);
-        let mut packed = [0.0_f32; DEPTH_BLOCK * MAX_NR];
+        // Allocated only for a `B` to pack (not for the small per-step products).
+        let mut packed = Vec::new();
         let mut j = 0;
         $(
             while o.n - j >= $nr {
                 let (b, ldb) = if o.b_col == 1 {
                     (o.b.add(p0 * o.b_row + j), o.b_row)
                 } else {
+                    packed.resize(DEPTH_BLOCK * MAX_NR, 0.0);
                     for c in 0..$nr {
                         for p in p0..p1 {
                             packed[(p - p0) * $nr + c] = *o.b.add(p * o.b_row + (j + c) * o.b_col);
@@ -233,8 +240,28 @@ unsafe fn product_baseline(o: &Operands, fresh: bool) {
     passes(o.depth, fresh, |p0, p1, fresh| unsafe { columns!(o, (p0, p1), fresh, 4, 8, 4, 2, 1) });
 }
 
-/// Runs the product at `level`; an empty depth with `fresh` zeroes `C`.
-fn run(level: Simd, o: Operands, fresh: bool) {
+/// How the products run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Products {
+    /// `matrixmultiply`'s kernel for this CPU (FMA or not, blocking by CPU): a training step
+    /// 9–13% faster here, but its bits depend on the CPU.
+    Fast,
+    /// The fixed FMA chain, at this level: the same bits on every CPU.
+    Deterministic(Simd),
+}
+
+/// The products of this process: deterministic when `SNN_TRAIN_DETERMINISTIC=1`, read once.
+pub fn products() -> Products {
+    static PRODUCTS: OnceLock<Products> = OnceLock::new();
+    *PRODUCTS.get_or_init(|| match std::env::var("SNN_TRAIN_DETERMINISTIC").as_deref() {
+        Ok("1") => Products::Deterministic(level()),
+        Ok("0") | Err(_) => Products::Fast,
+        Ok(other) => panic!("SNN_TRAIN_DETERMINISTIC={other}: expected 0 or 1"),
+    })
+}
+
+/// Runs the product; an empty depth with `fresh` zeroes `C`.
+fn run(products: Products, o: Operands, fresh: bool) {
     if o.m == 0 || o.n == 0 {
         return;
     }
@@ -245,6 +272,33 @@ fn run(level: Simd, o: Operands, fresh: bool) {
         }
         return;
     }
+    let level = match products {
+        Products::Deterministic(level) => level,
+        Products::Fast => {
+            let stride = |s: usize| s as isize;
+            // SAFETY: the callers checked that the buffers hold what the strides address;
+            // `c` is borrowed mutably, so it aliases neither `a` nor `b`.
+            unsafe {
+                matrixmultiply::sgemm(
+                    o.m,
+                    o.depth,
+                    o.n,
+                    1.0,
+                    o.a,
+                    stride(o.a_row),
+                    stride(o.a_col),
+                    o.b,
+                    stride(o.b_row),
+                    stride(o.b_col),
+                    if fresh { 0.0 } else { 1.0 },
+                    o.c,
+                    stride(o.n),
+                    1,
+                );
+            }
+            return;
+        }
+    };
     assert!(level.available(), "{level:?} is not available on this CPU");
     // SAFETY: the callers checked the buffer sizes; the level is supported.
     unsafe {
@@ -259,10 +313,10 @@ fn run(level: Simd, o: Operands, fresh: bool) {
 }
 
 /// `c ← a·b (+ c when accumulate)` for row-major `a: [m, k]`, `b: [k, n]` (stored `[n, k]`
-/// when `b_transposed`), `c: [m, n]`, at `level`. Same bits at every level, and for either
-/// storage of `b`.
+/// when `b_transposed`), `c: [m, n]`. Deterministic products give the same bits at every
+/// level and for either storage of `b`.
 pub fn gemm_at(
-    level: Simd,
+    products: Products,
     (m, k, n): (usize, usize, usize),
     a: &[f32],
     b: &[f32],
@@ -274,18 +328,18 @@ pub fn gemm_at(
     let (b_row, b_col) = if b_transposed { (1, k) } else { (n, 1) };
     let o =
         Operands { m, n, depth: k, a: a.as_ptr(), a_row: k, a_col: 1, b: b.as_ptr(), b_row, b_col, c: c.as_mut_ptr() };
-    run(level, o, !accumulate);
+    run(products, o, !accumulate);
 }
 
-/// [`gemm_at`] at the process's [`level`].
+/// [`gemm_at`] with the process's [`products`].
 #[allow(clippy::too_many_arguments)]
 pub fn gemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], b_transposed: bool, accumulate: bool, c: &mut [f32]) {
-    gemm_at(level(), (m, k, n), a, b, b_transposed, accumulate, c);
+    gemm_at(products(), (m, k, n), a, b, b_transposed, accumulate, c);
 }
 
 /// `c ← aᵀ·b + c` for row-major `a: [rows, m]`, `b: [rows, n]`, `c: [m, n]`: the sum over
-/// rows, ascending, of the outer products `a[r]ᵀ b[r]`, at `level`.
-pub fn gemm_sum_outer_at(level: Simd, rows: usize, m: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+/// rows (ascending, when deterministic) of the outer products `a[r]ᵀ b[r]`.
+pub fn gemm_sum_outer_at(products: Products, rows: usize, m: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
     assert!(a.len() >= rows * m && b.len() >= rows * n && c.len() >= m * n, "gemm operand sizes");
     let o = Operands {
         m,
@@ -299,12 +353,12 @@ pub fn gemm_sum_outer_at(level: Simd, rows: usize, m: usize, n: usize, a: &[f32]
         b_col: 1,
         c: c.as_mut_ptr(),
     };
-    run(level, o, false);
+    run(products, o, false);
 }
 
-/// [`gemm_sum_outer_at`] at the process's [`level`].
+/// [`gemm_sum_outer_at`] with the process's [`products`].
 pub fn gemm_sum_outer(rows: usize, m: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
-    gemm_sum_outer_at(level(), rows, m, n, a, b, c);
+    gemm_sum_outer_at(products(), rows, m, n, a, b, c);
 }
 
 #[cfg(test)]
@@ -347,16 +401,16 @@ mod tests {
             naive(m, k, n, |i, p| a[p * m + i], &b, &mut outer);
             for level in Simd::ALL.into_iter().filter(|l| l.available()) {
                 let mut c = vec![f32::NAN; m * n];
-                gemm_at(level, (m, k, n), &a, &b, false, false, &mut c);
+                gemm_at(Products::Deterministic(level), (m, k, n), &a, &b, false, false, &mut c);
                 assert_eq!(bits(&c), bits(&fresh), "{level:?} {m}×{k}×{n}");
                 let mut c = vec![f32::NAN; m * n];
-                gemm_at(level, (m, k, n), &a, &b_by_column, true, false, &mut c);
+                gemm_at(Products::Deterministic(level), (m, k, n), &a, &b_by_column, true, false, &mut c);
                 assert_eq!(bits(&c), bits(&fresh), "{level:?} {m}×{k}×{n}, b stored transposed");
                 let mut c = c0.clone();
-                gemm_at(level, (m, k, n), &a, &b, false, true, &mut c);
+                gemm_at(Products::Deterministic(level), (m, k, n), &a, &b, false, true, &mut c);
                 assert_eq!(bits(&c), bits(&added), "{level:?} {m}×{k}×{n} accumulating");
                 let mut c = c0.clone();
-                gemm_sum_outer_at(level, k, m, n, &a, &b, &mut c);
+                gemm_sum_outer_at(Products::Deterministic(level), k, m, n, &a, &b, &mut c);
                 assert_eq!(bits(&c), bits(&outer), "{level:?} {m}×{k}×{n} outer");
             }
         }

@@ -3,7 +3,8 @@
 //!
 //! Determinism: the network is initialised from the seed, each epoch's window order from
 //! (seed, epoch), and the fused kernels sum in a fixed order, so the same config and seed
-//! give bit-identical weights — also across an interruption and `--resume`.
+//! give bit-identical weights — also across an interruption and `--resume` — on one
+//! machine, and on any x86-64 CPU with `SNN_TRAIN_DETERMINISTIC=1` ([`crate::simd`]).
 
 use std::path::{Path, PathBuf};
 

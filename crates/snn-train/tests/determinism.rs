@@ -1,6 +1,7 @@
-//! Training gives the same bits on every instruction set and thread count: the test re-runs
-//! this binary's [`training_steps`] in subprocesses, one per forced `SNN_TRAIN_SIMD` level
-//! the CPU has and per `RAYON_NUM_THREADS`, and compares the weights they end with.
+//! With deterministic products, training gives the same bits on every instruction set and
+//! thread count: the test re-runs this binary's [`training_steps`] in subprocesses with
+//! `SNN_TRAIN_DETERMINISTIC=1`, one per forced `SNN_TRAIN_SIMD` level the CPU has and per
+//! `RAYON_NUM_THREADS`, and compares the weights they end with.
 
 use std::process::Command;
 
@@ -10,7 +11,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use snn_train::loss::LossConfig;
 use snn_train::model::{NetworkConfig, NeuronKind};
-use snn_train::simd::{self, Simd};
+use snn_train::simd::{self, Products, Simd};
 
 fn random(shape: [usize; 3], rng: &mut StdRng, low: f32, high: f32, device: &Device) -> Tensor<3> {
     let values: Vec<f32> = (0..shape.iter().product()).map(|_| rng.random_range(low..high)).collect();
@@ -52,6 +53,7 @@ fn training_steps() {
         }
         digests.push(digest(model.parameters().into_iter().flat_map(|(_, values)| values)));
     }
+    assert_eq!(simd::products(), Products::Deterministic(simd::level()));
     println!("level={} threads={} digests={digests:016x?}", simd::level().name(), rayon::current_num_threads());
 }
 
@@ -70,6 +72,7 @@ fn every_simd_level_and_thread_count_trains_the_same_bits() {
                 if level == Simd::Baseline && threads == 2 { "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX512F" } else { "" };
             let output = Command::new(std::env::current_exe().unwrap())
                 .args(["--exact", "training_steps", "--ignored", "--nocapture", "--test-threads=1"])
+                .env("SNN_TRAIN_DETERMINISTIC", "1")
                 .env("SNN_TRAIN_SIMD", level.name())
                 .env("RAYON_NUM_THREADS", threads.to_string())
                 .env("GLIBC_TUNABLES", hide)
