@@ -40,4 +40,5 @@ pub mod lab;
 pub mod loss;
 pub mod model;
 pub mod neuron;
+pub mod simd;
 pub mod train;

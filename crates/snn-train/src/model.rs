@@ -192,11 +192,13 @@ impl NetworkConfig {
     }
 }
 
-/// `[batch, steps, in] × [out, in]ᵀ → [batch, steps, out]`: one matmul for all steps.
-fn project(x: Tensor<3>, weight: Tensor<2>) -> Tensor<3> {
-    let [batch, steps, inputs] = x.dims();
-    let outputs = weight.dims()[0];
-    x.reshape([batch * steps, inputs]).matmul(weight.transpose()).reshape([batch, steps, outputs])
+/// `[batch, steps, in] × [out, in]ᵀ → [batch, steps, out]`: one product for all steps, fused
+/// (through [`crate::simd::gemm`]) or, for the reference, Burn's matmul.
+fn project(x: Tensor<3>, weight: Tensor<2>, mode: Loop) -> Tensor<3> {
+    match mode {
+        Loop::Fused => fused::linear(x, weight),
+        Loop::Reference(_) => fused::burn_linear(x, weight),
+    }
 }
 
 impl SpikingLayer {
@@ -222,7 +224,7 @@ impl SpikingLayer {
                 fused::lif_layer(inputs, input_kind, slope)
             }
             Loop::Reference(spike) => {
-                let current = project(x, self.input_weight.val());
+                let current = project(x, self.input_weight.val(), mode);
                 neuron::lif_reference(current, current_leak, voltage_leak, threshold, recurrent, spike)
             }
         }
@@ -232,9 +234,11 @@ impl SpikingLayer {
 impl ReluLayer {
     fn forward(&self, x: Tensor<3>, mode: Loop) -> Tensor<3> {
         match (&self.recurrent_weight, mode) {
-            (None, _) => relu(project(x, self.input_weight.val())),
+            (None, _) => relu(project(x, self.input_weight.val(), mode)),
             (Some(r), Loop::Fused) => fused::relu_rnn_layer(x, self.input_weight.val(), r.val()),
-            (Some(r), Loop::Reference(_)) => neuron::relu_rnn_reference(project(x, self.input_weight.val()), r.val()),
+            (Some(r), Loop::Reference(_)) => {
+                neuron::relu_rnn_reference(project(x, self.input_weight.val(), mode), r.val())
+            }
         }
     }
 }
@@ -258,7 +262,7 @@ impl Network {
             };
             hidden.push(h.clone());
         }
-        Forward { output: project(h, self.readout.val()), hidden }
+        Forward { output: project(h, self.readout.val(), mode), hidden }
     }
 
     /// Number of trainable values.
