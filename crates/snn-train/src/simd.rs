@@ -9,9 +9,10 @@
 //! The rest of the kernels never use FMA (Rust does not contract `a * b + c`), so their
 //! clones ([`clones!`]) agree across instruction sets too.
 //!
-//! It is the default: it costs 6–7% of an estimator training step against `matrixmultiply`
-//! in the same build (9–13% against the previous all-`matrixmultiply` code, on this shared,
-//! noisy machine), within the project's 10% budget for CPU-independent bits.
+//! It is the default: it costs 5–7% of an estimator training step against `matrixmultiply`
+//! in the same build by median step (up to 15% by fastest step, on this shared, noisy
+//! machine; README, "Training speed"), taken as within the project's 10% budget for
+//! CPU-independent bits.
 //! `SNN_TRAIN_DETERMINISTIC=0` picks `matrixmultiply`, whose bits depend on the CPU
 //! ([`Products`]).
 //!
@@ -246,7 +247,7 @@ unsafe fn product_baseline(o: &Operands, fresh: bool) {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Products {
     /// `matrixmultiply`'s kernel for this CPU (FMA or not, blocking by CPU): a training step
-    /// 6–7% faster here, but its bits depend on the CPU.
+    /// 5–7% faster here (median step), but its bits depend on the CPU.
     Fast,
     /// The fixed FMA chain, at this level: the same bits on every CPU.
     Deterministic(Simd),
