@@ -50,12 +50,12 @@ fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, 
     let raw = std::fs::read(&flight_path)
         .unwrap_or_else(|e| panic!("{}: {e} (export writes it beside the artifact)", flight_path.display()));
     let stride = LEADING + controller.inputs() + controller.outputs();
-    let rows: Vec<f32> = raw.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-    assert!(
-        raw.len().is_multiple_of(4) && Flight::new(&rows, controller.inputs(), controller.outputs()).is_some(),
-        "{}: not whole rows of {stride} values for this artifact's controller (re-export)",
-        flight_path.display()
-    );
+    let rows = Flight::rows_from_le_bytes(&raw, controller.inputs(), controller.outputs()).unwrap_or_else(|| {
+        panic!(
+            "{}: not whole rows of {stride} values for this artifact's controller (re-export)",
+            flight_path.display()
+        )
+    });
     let flight = &rows[..rows.len().min(STEPS * stride)];
     let steps = flight.len() / stride;
     std::fs::write(out.join(format!("{name}.snn")), &bytes).unwrap();

@@ -59,6 +59,19 @@ impl<'a> Flight<'a> {
         LEADING + self.controller_inputs + self.controller_outputs
     }
 
+    /// The rows of a `.flight` file (little-endian `f32`s); `None` unless they are whole rows
+    /// for a controller with these many inputs and outputs.
+    #[cfg(feature = "alloc")]
+    pub fn rows_from_le_bytes(
+        bytes: &[u8],
+        controller_inputs: usize,
+        controller_outputs: usize,
+    ) -> Option<alloc::vec::Vec<f32>> {
+        let (words, rest) = bytes.as_chunks::<4>();
+        let rows: alloc::vec::Vec<f32> = words.iter().map(|w| f32::from_le_bytes(*w)).collect();
+        (rest.is_empty() && Flight::new(&rows, controller_inputs, controller_outputs).is_some()).then_some(rows)
+    }
+
     /// Recorded steps.
     pub fn steps(&self) -> usize {
         self.rows.len() / self.stride()
@@ -336,6 +349,12 @@ mod tests {
         assert_eq!(flight.inputs(Feed::Estimator, 1), &[1.0, 1.0, 2.0, 0.5, 0.0, 1.0]);
         assert_eq!(flight.expected(2), &[0.5]);
         assert!(Flight::new(&rows[1..], 1, 1).is_none());
+        // As a `.flight` file: the same rows back, and nothing for a partial row or word.
+        let bytes: Vec<u8> = rows.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let decoded = Flight::rows_from_le_bytes(&bytes, 1, 1).unwrap();
+        assert!(decoded.iter().zip(&rows).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert_eq!(Flight::rows_from_le_bytes(&bytes[4..], 1, 1), None);
+        assert_eq!(Flight::rows_from_le_bytes(&bytes[..bytes.len() - 1], 1, 1), None);
     }
 
     #[test]

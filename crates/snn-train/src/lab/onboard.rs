@@ -58,10 +58,9 @@ pub fn parity_rows(deployed: &Deployed, steps: usize) -> Result<Vec<f32>> {
     let path = crate::export::flight_path(&deployed.path);
     let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
     let stride = LEADING + controller.inputs() + controller.outputs();
-    let rows: Vec<f32> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-    if !bytes.len().is_multiple_of(4) || !rows.len().is_multiple_of(stride) {
-        return Err(Error::file(&path, format!("not whole rows of {stride} values for this artifact's controller")));
-    }
+    let rows = Flight::rows_from_le_bytes(&bytes, controller.inputs(), controller.outputs()).ok_or_else(|| {
+        Error::file(&path, format!("not whole rows of {stride} values for this artifact's controller"))
+    })?;
     Ok(rows[..rows.len().min(steps * stride)].to_vec())
 }
 
