@@ -192,12 +192,26 @@ pub enum Split {
     Test,
 }
 
-/// Demonstration or synthetic.
+/// Where a flight comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Group {
+    /// Simulated, the baseline tracking references (the stand-in for demonstrations).
     Demonstration,
+    /// Simulated, the seed paper's synthetic recipe.
     Synthetic,
+    /// Recorded on the robot ([`crate::real`]).
+    Real,
+}
+
+/// A real flight's origin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordedFlight {
+    /// The recorded log's file name.
+    pub source: String,
+    /// The imported log with the values the robot computed onboard, beside the labels.
+    pub onboard: String,
 }
 
 /// One flight of a dataset.
@@ -212,6 +226,16 @@ pub struct FlightEntry {
     /// Flapping frequency at start and end, Hz.
     pub frequency_hz: [f32; 2],
     pub seed: u64,
+    /// Real flights only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recorded: Option<RecordedFlight>,
+}
+
+impl FlightEntry {
+    /// The files of the flight, relative to the dataset.
+    fn files(&self) -> impl Iterator<Item = &str> {
+        std::iter::once(self.file.as_str()).chain(self.recorded.as_ref().map(|r| r.onboard.as_str()))
+    }
 }
 
 /// `manifest.toml`.
@@ -220,7 +244,12 @@ pub struct FlightEntry {
 pub struct Manifest {
     pub generator: String,
     pub seed: u64,
-    pub config: DatasetConfig,
+    /// The config a generated dataset was flown from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub config: Option<DatasetConfig>,
+    /// The recorded logs a real dataset was imported from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recorded: Option<crate::real::RealSource>,
     pub stack: StackConfig,
     pub flights: Vec<FlightEntry>,
 }
@@ -270,6 +299,7 @@ pub fn plan(config: &ResolvedConfig) -> Vec<FlightEntry> {
                 duration_s: d.flight_duration_s,
                 frequency_hz,
                 seed,
+                recorded: None,
             });
         }
     }
@@ -326,6 +356,7 @@ pub fn demonstration_flights(config: &ResolvedConfig, per_scenario: usize) -> Ve
                 duration_s: d.flight_duration_s,
                 frequency_hz: [d.frequency.nominal_hz; 2],
                 seed: rng.random::<u64>() >> 1,
+                recorded: None,
             });
         }
     }
@@ -412,27 +443,52 @@ pub fn generate(
     out: &Path,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<GenerationSummary> {
-    let started = std::time::Instant::now();
-    let flights = plan(config);
     let manifest = Manifest {
         generator: GENERATOR.to_owned(),
         seed: config.dataset.seed,
-        config: config.dataset.clone(),
+        config: Some(config.dataset.clone()),
+        recorded: None,
         stack: config.stack,
-        flights,
+        flights: plan(config),
     };
+    let what = format!("another config or seed than {}", config_path.display());
+    write_dataset(&manifest, out, &what, progress, &|entry| {
+        generate_flight(config, entry).write(&out.join(&entry.file))
+    })
+}
+
+/// Writes (or finishes) the dataset of `manifest` in `out`: `write` writes a flight's files,
+/// in parallel; files an interrupted run left whole are reused. `what` says in errors what
+/// another dataset in `out` was made from.
+pub(crate) fn write_dataset(
+    manifest: &Manifest,
+    out: &Path,
+    what: &str,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    write: &(dyn Fn(&FlightEntry) -> Result<()> + Sync),
+) -> Result<GenerationSummary> {
+    let started = std::time::Instant::now();
     let text =
-        toml::to_string(&manifest).map_err(|e| Error::file(out, format!("cannot serialise the manifest: {e}")))?;
+        toml::to_string(manifest).map_err(|e| Error::file(out, format!("cannot serialise the manifest: {e}")))?;
     let header = toml::to_string(&Manifest { flights: Vec::new(), ..manifest.clone() })
         .map_err(|e| Error::file(out, format!("cannot serialise the manifest: {e}")))?;
-    prepare_directory(config_path, out, &text, &header)?;
+    prepare_directory(what, out, &text, &header)?;
     write_atomically(&out.join(IN_PROGRESS), |w| w.write_all(header.as_bytes()).map_err(|e| Error::io(out, e)))?;
-    let flights_dir = out.join("flights");
-    std::fs::create_dir_all(&flights_dir).map_err(|e| Error::io(&flights_dir, e))?;
-    // A killed run can leave the temporary file of the flight it was writing.
-    for entry in std::fs::read_dir(&flights_dir).map_err(|e| Error::io(&flights_dir, e))?.flatten() {
-        if entry.file_name().to_string_lossy().contains(".tmp-") {
-            std::fs::remove_file(entry.path()).map_err(|e| Error::io(&entry.path(), e))?;
+    let mut folders: Vec<PathBuf> = manifest
+        .flights
+        .iter()
+        .flat_map(|f| f.files())
+        .filter_map(|f| out.join(f).parent().map(Path::to_path_buf))
+        .collect();
+    folders.sort();
+    folders.dedup();
+    for folder in &folders {
+        std::fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
+        // A killed run can leave the temporary file of the flight it was writing.
+        for entry in std::fs::read_dir(folder).map_err(|e| Error::io(folder, e))?.flatten() {
+            if entry.file_name().to_string_lossy().contains(".tmp-") {
+                std::fs::remove_file(entry.path()).map_err(|e| Error::io(&entry.path(), e))?;
+            }
         }
     }
 
@@ -442,10 +498,9 @@ pub fn generate(
         .flights
         .par_iter()
         .map(|entry| {
-            let path = out.join(&entry.file);
-            let existed = path.exists();
+            let existed = entry.files().all(|f| out.join(f).exists());
             if !existed {
-                generate_flight(config, entry).write(&path)?;
+                write(entry)?;
             }
             progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, total);
             Ok(existed)
@@ -462,7 +517,7 @@ pub fn generate(
 }
 
 /// Refuses a directory that is not this dataset (complete or interrupted).
-fn prepare_directory(config_path: &Path, out: &Path, manifest: &str, header: &str) -> Result<()> {
+fn prepare_directory(what: &str, out: &Path, manifest: &str, header: &str) -> Result<()> {
     if !out.exists() {
         return std::fs::create_dir_all(out).map_err(|e| Error::io(out, e));
     }
@@ -474,20 +529,14 @@ fn prepare_directory(config_path: &Path, out: &Path, manifest: &str, header: &st
         return if previous == manifest {
             Ok(())
         } else {
-            Err(Error::file(
-                out,
-                format!(
-                    "holds a dataset made from another config or seed than {}; choose another --out",
-                    config_path.display()
-                ),
-            ))
+            Err(Error::file(out, format!("holds a dataset made from {what}; choose another --out")))
         };
     }
     if let Some(previous) = existing(IN_PROGRESS) {
         return if previous == header {
             Ok(())
         } else {
-            Err(Error::file(out, "holds an interrupted run of another config or seed; choose another --out"))
+            Err(Error::file(out, format!("holds an interrupted run made from {what}; choose another --out")))
         };
     }
     let empty = std::fs::read_dir(out).map_err(|e| Error::io(out, e))?.next().is_none();

@@ -15,10 +15,12 @@ pub mod imu;
 pub mod log;
 pub mod mapping;
 pub mod metrics;
+pub mod real;
 pub mod replay;
 pub mod scenario;
 pub mod simulator;
 pub mod units;
 pub mod unwrap;
+pub mod wingbeat;
 
 pub use error::{Error, Result};

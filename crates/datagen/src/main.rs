@@ -52,6 +52,31 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Build the real dataset: every recorded log of a folder imported and labelled by the
+    /// baseline stack replayed over its IMU, one flight per log, split by log.
+    Real {
+        /// Folder of recorded logs (`*.csv`).
+        #[arg(long)]
+        logs: PathBuf,
+        /// Import mapping.
+        #[arg(long, default_value = "configs/airpulse.toml")]
+        mapping: PathBuf,
+        /// Baseline stack config (import and labels).
+        #[arg(long, default_value = "configs/stack.toml")]
+        stack: PathBuf,
+        /// A log (file name) for the validation split; repeatable.
+        #[arg(long)]
+        validation: Vec<String>,
+        /// A log (file name) for the test split, never trained on; repeatable.
+        #[arg(long)]
+        test: Vec<String>,
+        /// Leave out logs that cannot be trained on (listed) instead of failing.
+        #[arg(long)]
+        skip_unusable: bool,
+        /// Dataset directory (created).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Compare the simulator with the real logs: the same statistics on both, side by side.
     Calibrate {
         /// Dataset config (its simulator and demonstration scenarios are flown).
@@ -129,6 +154,25 @@ fn run(cli: Cli) -> Result<()> {
                 summary.reused,
                 summary.wall_s,
                 summary.real_time_factor()
+            );
+        }
+        Command::Real { logs, mapping, stack, validation, test, skip_unusable, out } => {
+            let stack = load_stack(&stack, &[])?;
+            let split = datagen::real::RealSplit { validation, test };
+            let summary = datagen::real::build(&logs, &mapping, &stack, &split, skip_unusable, &out)?;
+            for unusable in &summary.skipped {
+                eprintln!("skipped {}: {}", unusable.log.display(), unusable.reason);
+            }
+            for (log, experiment, split) in &summary.flights {
+                println!("  {log}: {experiment} experiment, {split:?} split");
+            }
+            let g = &summary.generation;
+            println!(
+                "{}: {} real flights, {:.1} min of flight ({} reused from an interrupted run)",
+                out.display(),
+                g.flights,
+                g.minutes,
+                g.reused
             );
         }
         Command::Calibrate { config, real, mapping: mapping_path, flights } => {

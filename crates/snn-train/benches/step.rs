@@ -56,6 +56,7 @@ struct Case {
 fn data(inputs: &[&str], targets: &[&str], input_scale: &[f32], target_scale: &[f32]) -> DataConfig {
     DataConfig {
         dataset: "unused".into(),
+        extra_datasets: Vec::new(),
         inputs: inputs.iter().map(|s| s.to_string()).collect(),
         targets: targets.iter().map(|s| s.to_string()).collect(),
         input_scale: input_scale.to_vec(),
@@ -80,6 +81,7 @@ fn main() {
                 duration_s: 30.0,
                 frequency_hz: [3.25; 2],
                 seed: seed + 1000,
+                recorded: None,
             };
             generate_flight(&config, &entry)
         })

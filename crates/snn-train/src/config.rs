@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::DataConfig;
+use crate::dataset::{DataConfig, ResolvedDataset};
 use crate::error::{Error, Result};
 use crate::loss::LossConfig;
 use crate::model::NetworkConfig;
@@ -94,7 +94,8 @@ fn default_explode() -> f32 {
 pub struct Resolved {
     pub path: PathBuf,
     pub config: TrainConfig,
-    pub dataset: PathBuf,
+    /// The datasets trained on; the first is the primary (export's default parity flight).
+    pub datasets: Vec<ResolvedDataset>,
     pub run_dir: PathBuf,
 }
 
@@ -104,12 +105,15 @@ impl TrainConfig {
         let config: TrainConfig = datagen::config::load(path, overrides)?;
         config.validate(path)?;
         let folder = path.parent().unwrap_or(Path::new("."));
-        Ok(Resolved {
-            path: path.to_path_buf(),
-            dataset: folder.join(&config.data.dataset),
-            run_dir: folder.join(&config.out),
-            config,
-        })
+        let datasets = config.data.resolve_datasets(path, folder)?;
+        if let Some(short) = datasets.iter().find(|d| config.loss.warmup_steps >= d.window_steps) {
+            return Err(Error::key(
+                path,
+                "loss.warmup_steps",
+                format!("must be shorter than the windows of {} ({} steps)", short.key, short.window_steps),
+            ));
+        }
+        Ok(Resolved { path: path.to_path_buf(), datasets, run_dir: folder.join(&config.out), config })
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
@@ -134,9 +138,6 @@ impl TrainConfig {
         }
         if !(l.pearson_weight.is_finite() && l.pearson_weight >= 0.0) {
             return key("loss.pearson_weight", "finite and ≥ 0");
-        }
-        if l.warmup_steps >= self.data.window_steps {
-            return key("loss.warmup_steps", "shorter than data.window_steps");
         }
         let o = &self.optimizer;
         if !(o.learning_rate.is_finite() && o.learning_rate > 0.0) {

@@ -1,4 +1,9 @@
-//! Training data from a datagen dataset: chosen channels, fixed scale vectors, windows.
+//! Training data from datagen datasets: chosen channels, fixed scale vectors, windows.
+//!
+//! A config trains on one dataset (`data.dataset`) or more (`data.extra_datasets`, e.g. the
+//! real one beside the synthetic one), each with a sampling weight: an epoch draws
+//! `weight × windows` windows of each dataset, in batches of one dataset each (a dataset
+//! may set its own window length, e.g. short real flights), interleaved at random.
 //!
 //! Channels are canonical flight-log columns named in the config, plus the derived
 //! `yaw_error_deg` (the reference minus the yaw, wrapped, which is what the yaw PID sees).
@@ -19,8 +24,12 @@ use crate::error::{Error, Result};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DataConfig {
-    /// A datagen dataset directory, relative to the config file.
+    /// The primary datagen dataset directory, relative to the config file (sampling weight 1).
     pub dataset: PathBuf,
+    /// More datasets, each with its sampling weight relative to the primary's (e.g. a real
+    /// dataset at 10).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_datasets: Vec<DatasetSource>,
     pub inputs: Vec<String>,
     pub targets: Vec<String>,
     /// `c_x`, one per input.
@@ -31,6 +40,39 @@ pub struct DataConfig {
     pub stride_steps: usize,
 }
 
+/// One dataset of `data.extra_datasets`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetSource {
+    /// A datagen dataset directory, relative to the config file.
+    pub path: PathBuf,
+    /// Windows drawn per epoch, per window of the dataset (10: each window ten times).
+    pub weight: f32,
+    /// Name in metrics and reports (default: the directory's name).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// This dataset's window length and stride, steps (default: `data.window_steps`,
+    /// `data.stride_steps`).
+    #[serde(default)]
+    pub window_steps: Option<usize>,
+    #[serde(default)]
+    pub stride_steps: Option<usize>,
+}
+
+/// A dataset of a config, its path resolved.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResolvedDataset {
+    pub name: String,
+    pub path: PathBuf,
+    pub weight: f32,
+    pub window_steps: usize,
+    pub stride_steps: usize,
+    /// The config keys that name it (`data.dataset` or `data.extra_datasets[i]`) and set its window
+    /// length, for errors.
+    pub key: String,
+    pub window_key: String,
+}
+
 /// A channel the loader can produce.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Channel {
@@ -39,7 +81,8 @@ pub enum Channel {
     YawError,
     /// `yaw_rate_slow_dps`: the yaw change over the last wingbeat period, per second — the
     /// yaw rate without the wingbeat's oscillation, whose integral is the yaw. The period is
-    /// the flight's mean CPG phase advance while flapping; the first rows use what precedes them.
+    /// the flight's wingbeat ([`datagen::wingbeat::period_rows`]); the first rows use what
+    /// precedes them.
     YawRateSlow,
 }
 
@@ -67,23 +110,12 @@ impl Channel {
     }
 }
 
-/// See [`Channel::YawRateSlow`]; `None` without yaw, CPG phase or flapping rows.
+/// See [`Channel::YawRateSlow`]; `None` without yaw or a wingbeat (the period comes from the
+/// CPG phase, or from the IMU in logs without one: [`datagen::wingbeat`]).
 pub fn slow_yaw_rate(log: &FlightLog) -> Option<Vec<f32>> {
-    let (yaw, phase) = (log.get(Column::Yaw)?, log.get(Column::CpgPhase)?);
-    let amplitude = log.get(Column::CpgAmplitude);
-    let (gaps, time_s) = (log.gap_steps(), log.time_s());
-    let (mut advance, mut rows) = (0.0_f64, 0usize);
-    for k in 1..log.len() {
-        if gaps[k] == 0 && amplitude.is_none_or(|a| a[k] > 0.0 && a[k - 1] > 0.0) {
-            advance += f64::from(snn_infer::angle::wrap_phase_rad(phase[k] - phase[k - 1]));
-            rows += 1;
-        }
-    }
-    let advance = advance / rows.max(1) as f64;
-    if rows == 0 || advance <= 0.0 {
-        return None;
-    }
-    let period = ((std::f64::consts::TAU / advance).round() as usize).max(1);
+    let yaw = log.get(Column::Yaw)?;
+    let period = datagen::wingbeat::period_rows(log)?;
+    let time_s = log.time_s();
     Some(
         (0..log.len())
             .map(|k| {
@@ -115,8 +147,26 @@ pub struct WindowSet {
     pub window_steps: usize,
     pub input_channels: usize,
     pub target_channels: usize,
-    /// Flights of the split without every channel (not used).
-    pub skipped_flights: usize,
+    /// Flights of the split that give no window, and why.
+    pub skipped: Vec<(String, Unused)>,
+}
+
+/// Why a flight gives no window.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Unused {
+    /// It lacks this channel.
+    Lacks(String),
+    /// It has this many steps, fewer than a window.
+    Short(usize),
+}
+
+impl std::fmt::Display for Unused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Unused::Lacks(channel) => write!(f, "lacks {channel}"),
+            Unused::Short(steps) => write!(f, "{steps} steps, shorter than a window"),
+        }
+    }
 }
 
 /// Inputs and targets of a batch, `[batch, steps, channels]` row-major.
@@ -177,13 +227,68 @@ impl DataConfig {
         Ok((inputs, targets))
     }
 
-    /// Loads one split of the dataset at `dataset_dir`.
-    pub fn load(&self, config_path: &Path, dataset_dir: &Path, split: Split) -> Result<WindowSet> {
+    /// The datasets the config names, resolved against `folder` and checked.
+    pub fn resolve_datasets(&self, config_path: &Path, folder: &Path) -> Result<Vec<ResolvedDataset>> {
+        let primary = DatasetSource {
+            path: self.dataset.clone(),
+            weight: 1.0,
+            name: None,
+            window_steps: None,
+            stride_steps: None,
+        };
+        let sources: Vec<(String, DatasetSource)> = std::iter::once(("data.dataset".to_owned(), primary))
+            .chain(
+                self.extra_datasets.iter().enumerate().map(|(i, d)| (format!("data.extra_datasets[{i}]"), d.clone())),
+            )
+            .collect();
+        let mut resolved: Vec<ResolvedDataset> = Vec::with_capacity(sources.len());
+        for (key, source) in sources {
+            if !(source.weight.is_finite() && source.weight > 0.0) {
+                return Err(Error::key(config_path, format!("{key}.weight"), "must be finite and > 0"));
+            }
+            let window_steps = source.window_steps.unwrap_or(self.window_steps);
+            let window_key = if source.window_steps.is_some() {
+                format!("{key}.window_steps")
+            } else {
+                "data.window_steps".to_owned()
+            };
+            let stride_steps = source.stride_steps.unwrap_or(self.stride_steps);
+            for (value, what) in [(window_steps, "window_steps"), (stride_steps, "stride_steps")] {
+                if value == 0 {
+                    return Err(Error::key(config_path, format!("{key}.{what}"), "must be ≥ 1"));
+                }
+            }
+            let name = source.name.clone().unwrap_or_else(|| {
+                source.path.file_name().map_or_else(|| key.clone(), |n| n.to_string_lossy().into_owned())
+            });
+            if resolved.iter().any(|r| r.name == name) {
+                return Err(Error::key(
+                    config_path,
+                    format!("{key}.name"),
+                    format!("{name:?} names another dataset of this config; give each a distinct name"),
+                ));
+            }
+            resolved.push(ResolvedDataset {
+                name,
+                path: folder.join(&source.path),
+                weight: source.weight,
+                window_steps,
+                stride_steps,
+                key,
+                window_key,
+            });
+        }
+        Ok(resolved)
+    }
+
+    /// Loads one split of `dataset`.
+    pub fn load(&self, config_path: &Path, dataset: &ResolvedDataset, split: Split) -> Result<WindowSet> {
         let (inputs, targets) = self.validate(config_path)?;
+        let dataset_dir = &dataset.path;
         if !dataset_dir.join("manifest.toml").is_file() {
             return Err(Error::key(
                 config_path,
-                "data.dataset",
+                &dataset.key,
                 format!(
                     "{} is not a datagen dataset (no manifest.toml); run `datagen generate` first",
                     dataset_dir.display()
@@ -194,35 +299,53 @@ impl DataConfig {
         let mut set = WindowSet {
             sequences: Vec::new(),
             windows: Vec::new(),
-            window_steps: self.window_steps,
+            window_steps: dataset.window_steps,
             input_channels: inputs.len(),
             target_channels: targets.len(),
-            skipped_flights: 0,
+            skipped: Vec::new(),
         };
         for entry in manifest.flights.iter().filter(|f| f.split == split) {
             let log = FlightLog::read(&dataset_dir.join(&entry.file))?;
-            match self.sequence(&log, &entry.file, &inputs, &targets) {
-                Some(sequence) => set.add(sequence, self.stride_steps),
-                None => set.skipped_flights += 1,
+            let name = match &entry.recorded {
+                Some(recorded) => format!("{} ({})", entry.file, recorded.source),
+                None => entry.file.clone(),
+            };
+            match self.sequence(&log, &name, &inputs, &targets) {
+                Ok(sequence) if sequence.steps < set.window_steps => {
+                    set.skipped.push((name, Unused::Short(sequence.steps)))
+                }
+                Ok(sequence) => set.add(sequence, dataset.stride_steps),
+                Err(missing) => set.skipped.push((name, Unused::Lacks(missing))),
             }
         }
         Ok(set)
     }
 
-    /// A flight's scaled channels, or `None` if it lacks one.
-    pub fn sequence(&self, log: &FlightLog, name: &str, inputs: &[Channel], targets: &[Channel]) -> Option<Sequence> {
-        let interleave = |channels: &[Channel], scale: &[f32]| -> Option<Vec<f32>> {
-            let columns: Vec<Vec<f32>> = channels.iter().map(|c| c.values(log)).collect::<Option<_>>()?;
-            let mut out = Vec::with_capacity(log.len() * channels.len());
-            for k in 0..log.len() {
-                out.extend(columns.iter().zip(scale).map(|(column, c)| column[k] * c));
-            }
-            Some(out)
-        };
-        Some(Sequence {
+    /// A flight's scaled channels, or the name of a channel it lacks.
+    pub fn sequence(
+        &self,
+        log: &FlightLog,
+        name: &str,
+        inputs: &[Channel],
+        targets: &[Channel],
+    ) -> std::result::Result<Sequence, String> {
+        let interleave =
+            |channels: &[Channel], names: &[String], scale: &[f32]| -> std::result::Result<Vec<f32>, String> {
+                let columns: Vec<Vec<f32>> = channels
+                    .iter()
+                    .zip(names)
+                    .map(|(c, name)| c.values(log).ok_or_else(|| name.clone()))
+                    .collect::<std::result::Result<_, _>>()?;
+                let mut out = Vec::with_capacity(log.len() * channels.len());
+                for k in 0..log.len() {
+                    out.extend(columns.iter().zip(scale).map(|(column, c)| column[k] * c));
+                }
+                Ok(out)
+            };
+        Ok(Sequence {
             name: name.to_owned(),
-            inputs: interleave(inputs, &self.input_scale)?,
-            targets: interleave(targets, &self.target_scale)?,
+            inputs: interleave(inputs, &self.inputs, &self.input_scale)?,
+            targets: interleave(targets, &self.targets, &self.target_scale)?,
             steps: log.len(),
         })
     }
@@ -274,7 +397,7 @@ mod tests {
             window_steps: 4,
             input_channels: 1,
             target_channels: 1,
-            skipped_flights: 0,
+            skipped: Vec::new(),
         };
         let sequence = |steps: usize| Sequence {
             name: String::new(),
@@ -312,6 +435,16 @@ mod tests {
             assert!((r - 40.0).abs() < 1e-2, "row {k}: {r}");
         }
         log.remove(Column::CpgPhase);
+        log.remove(Column::CpgAmplitude);
+        // Without a phase the period comes from the gyro, which beats with the wings.
+        let beat: Vec<f32> = (0..n).map(|k| 500.0 * phase(k).sin()).collect();
+        for column in [Column::GyroX, Column::GyroY, Column::GyroZ] {
+            log.set(column, beat.clone());
+        }
+        assert_eq!(Channel::YawRateSlow.values(&log).unwrap(), rate);
+        log.set(Column::GyroY, vec![0.0; n]);
+        log.set(Column::GyroX, vec![0.0; n]);
+        log.set(Column::GyroZ, vec![0.0; n]);
         assert!(slow_yaw_rate(&log).is_none());
     }
 }

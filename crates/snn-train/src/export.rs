@@ -421,10 +421,11 @@ impl ExportReport {
 /// at least [`PARITY_STEPS`] rows.
 fn default_flight(configs: &[&Resolved]) -> Result<(String, FlightLog)> {
     let first = configs[0];
-    let manifest = datagen::dataset::Manifest::load(&first.dataset)?;
+    let dataset = &first.datasets[0];
+    let manifest = datagen::dataset::Manifest::load(&dataset.path)?;
     let flights = manifest.flights.iter().filter(|f| f.split == datagen::dataset::Split::Test);
     for entry in flights {
-        let log = FlightLog::read(&first.dataset.join(&entry.file))?;
+        let log = FlightLog::read(&dataset.path.join(&entry.file))?;
         let usable = log.len() >= PARITY_STEPS
             && configs.iter().all(|c| {
                 let d = &c.config.data;
@@ -439,7 +440,7 @@ fn default_flight(configs: &[&Resolved]) -> Result<(String, FlightLog)> {
     }
     Err(Error::key(
         &first.path,
-        "data.dataset",
+        &dataset.key,
         format!("no test flight with every channel and ≥ {PARITY_STEPS} steps for a parity vector; pass --flight"),
     ))
 }

@@ -75,17 +75,32 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
     },
-    /// RMSE of a trained network on a split of its dataset and on flight logs.
+    /// Score a trained network (`--config`: on a split of each of its datasets, and on LOGs),
+    /// or an exported cascade (`--artifact`: through snn-infer, on LOGs, against their onboard
+    /// Madgwick and PID).
     Evaluate {
-        #[arg(long)]
-        config: PathBuf,
+        /// Training config of the network (its checkpoint is scored).
+        #[arg(long, required_unless_present = "artifact", conflicts_with = "artifact")]
+        config: Option<PathBuf>,
+        /// Exported cascade (`snn-train export`) to score on LOGs.
+        #[arg(long, requires = "logs")]
+        artifact: Option<PathBuf>,
         /// Which checkpoint of the run: `best` or `latest`.
         #[arg(long, default_value = "best")]
         checkpoint: String,
         /// Dataset split to score.
         #[arg(long, default_value = "test")]
         split: String,
-        /// Canonical flight logs to score as well (e.g. imported real logs).
+        /// Stack config (the RLS filter of the scored pitch), with `--artifact`.
+        #[arg(long, default_value = "configs/stack.toml")]
+        stack: PathBuf,
+        /// Segment length of the segment-level RMSE, s, with `--artifact`.
+        #[arg(long, default_value_t = 10.0)]
+        segment_s: f32,
+        /// Rows skipped at the start of each log (the networks' warm-up), s, with `--artifact`.
+        #[arg(long, default_value_t = 1.0)]
+        warmup_s: f32,
+        /// Canonical flight logs (e.g. imported real logs, or a real dataset's `onboard/` files).
         logs: Vec<PathBuf>,
     },
 }
@@ -114,6 +129,10 @@ impl Progress for Bar {
     fn batch(&self, done: usize, running_loss: f64) {
         self.bar.set_position(done as u64);
         self.bar.set_message(format!("loss {running_loss:.5}"));
+    }
+
+    fn note(&self, line: &str) {
+        say(&self.bar, line.to_owned());
     }
 
     fn epoch_done(&self, m: &EpochMetrics, best: bool) {
@@ -147,7 +166,13 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match cli.command {
         Some(Command::Pipeline { config, real_logs, overrides }) => pipeline(&config, real_logs, overrides),
-        Some(Command::Evaluate { config, checkpoint, split, logs }) => evaluate(&config, &checkpoint, &split, &logs),
+        Some(Command::Evaluate { config, artifact, checkpoint, split, stack, segment_s, warmup_s, logs }) => {
+            match (config, artifact) {
+                (Some(config), _) => evaluate(&config, &checkpoint, &split, &logs),
+                (None, Some(artifact)) => evaluate_artifact(&artifact, &stack, segment_s, warmup_s, &logs),
+                (None, None) => unreachable!("clap requires --config or --artifact"),
+            }
+        }
         Some(Command::Export { estimator, controller, checkpoint, flight, stack, out }) => {
             export(&estimator, controller.as_deref(), &checkpoint, flight.as_deref(), &stack, &out)
         }
@@ -233,28 +258,59 @@ fn evaluate(config: &std::path::Path, checkpoint: &str, split: &str, logs: &[Pat
     let device = resolved.config.backend.device(false);
     let model = snn_train::train::load_weights(&path, &resolved, &device)?;
     let targets = &resolved.config.data.targets;
-    let set = resolved.config.data.load(&resolved.path, &resolved.dataset, split)?;
-    let (loss, rmse) = snn_train::train::evaluate(&resolved, &model, &set, &device);
-    println!(
-        "{} ({}), {:?} split, {} windows: loss {loss:.5}",
-        resolved.config.name,
-        path.display(),
-        split,
-        set.windows.len()
-    );
     let row =
         |rmse: &[f64]| targets.iter().zip(rmse).map(|(t, r)| format!("{t} {r:.3}")).collect::<Vec<_>>().join(", ");
-    println!("  RMSE: {}", row(&rmse));
+    println!("{} ({})", resolved.config.name, path.display());
+    for dataset in &resolved.datasets {
+        let set = resolved.config.data.load(&resolved.path, dataset, split)?;
+        for (flight, reason) in &set.skipped {
+            println!("  {}: {flight} not scored: {reason}", dataset.name);
+        }
+        if set.windows.is_empty() {
+            println!("  {}: no {split:?} window", dataset.name);
+            continue;
+        }
+        let scored = snn_train::train::evaluate(&resolved, &model, &set, &device);
+        println!("  {}, {:?} split, {} windows: loss {:.5}", dataset.name, split, set.windows.len(), scored.loss);
+        println!("    RMSE: {}", row(&scored.rmse));
+    }
     let flights: Vec<(String, datagen::log::FlightLog)> = logs
         .iter()
         .map(|p| Ok((p.display().to_string(), datagen::log::FlightLog::read(p)?)))
         .collect::<snn_train::error::Result<_>>()?;
     for (name, result) in snn_train::train::evaluate_flights(&resolved, &model, &flights, &device)? {
         match result {
-            Some(rmse) => println!("  {name}: RMSE {}", row(&rmse)),
-            None => println!("  {name}: lacks a channel the network needs"),
+            Ok(rmse) => println!("  {name}: RMSE {}", row(&rmse)),
+            Err(missing) => println!("  {name}: not scored: lacks {missing}, which the network needs"),
         }
     }
+    Ok(())
+}
+
+fn evaluate_artifact(
+    artifact: &std::path::Path,
+    stack: &std::path::Path,
+    segment_s: f32,
+    warmup_s: f32,
+    logs: &[PathBuf],
+) -> snn_train::error::Result<()> {
+    use snn_train::error::Error;
+    use snn_train::lab::evaluation::metrics::Segments;
+    let stack_config: snn_infer::stack::StackConfig = datagen::config::load(stack, &[])?;
+    let dt = stack_config.sample_period_s();
+    if !(segment_s.is_finite() && segment_s >= dt && warmup_s.is_finite() && warmup_s >= 0.0) {
+        return Err(Error::file(artifact, "--segment-s must be at least one step and --warmup-s ≥ 0"));
+    }
+    let segments = Segments { start: (warmup_s / dt).round() as usize, steps: (segment_s / dt).round() as usize };
+    let name = artifact.file_stem().map_or_else(|| "cascade".to_owned(), |s| s.to_string_lossy().into_owned());
+    let deployed = snn_train::deployment::Deployed::load(&name, artifact)?;
+    let flights: Vec<(String, datagen::log::FlightLog)> = logs
+        .iter()
+        .map(|p| Ok((p.display().to_string(), datagen::log::FlightLog::read(p)?)))
+        .collect::<snn_train::error::Result<_>>()?;
+    let scored: Vec<_> = flights.iter().map(|(n, log)| (n.clone(), log, vec![Some(&deployed)])).collect();
+    let table = snn_train::lab::evaluation::offline::real_log_table(&[name], &scored, &stack_config, segments)?;
+    println!("{}", snn_train::lab::report::table_markdown(&table));
     Ok(())
 }
 

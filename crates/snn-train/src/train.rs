@@ -19,7 +19,7 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Resolved;
-use crate::dataset::{Batch, WindowSet};
+use crate::dataset::{Batch, ResolvedDataset, Unused, WindowSet};
 use crate::error::{Error, Result};
 use crate::model::Network;
 
@@ -33,10 +33,32 @@ const MAGIC: &[u8; 8] = b"SNNCKPT1";
 pub struct EpochMetrics {
     pub epoch: usize,
     pub train_loss: f64,
+    /// Over the validated datasets, weighted as they are sampled.
     pub validation_loss: f64,
-    /// Per target channel, physical units.
+    /// Per target channel, physical units, over every validation row.
     pub validation_rmse: Vec<f64>,
+    /// Per dataset, when the config has several (a real-flight figure is never averaged away).
+    #[serde(default)]
+    pub validation_by_dataset: Vec<DatasetValidation>,
     pub wall_s: f64,
+}
+
+/// One dataset's validation figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetValidation {
+    pub dataset: String,
+    pub loss: f64,
+    pub rmse: Vec<f64>,
+}
+
+/// Loss and per-channel RMSE of a window set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SetEvaluation {
+    pub loss: f64,
+    /// Per target channel, physical units, over the rows after the loss warm-up.
+    pub rmse: Vec<f64>,
+    /// Rows scored.
+    pub rows: usize,
 }
 
 /// What a checkpoint records besides the weights and the optimiser state.
@@ -103,8 +125,8 @@ fn clip_global_norm(model: &Network, grads: &mut GradientsParams, max_norm: f32)
     norm
 }
 
-/// Validation loss and per-channel RMSE in physical units (rows after the loss warm-up).
-pub fn evaluate(resolved: &Resolved, model: &Network, set: &WindowSet, device: &Device) -> (f64, Vec<f64>) {
+/// Loss and per-channel RMSE in physical units (rows after the loss warm-up) of a window set.
+pub fn evaluate(resolved: &Resolved, model: &Network, set: &WindowSet, device: &Device) -> SetEvaluation {
     let c = &resolved.config;
     let (inputs, targets) = (set.input_channels, set.target_channels);
     let model = model.valid();
@@ -133,25 +155,71 @@ pub fn evaluate(resolved: &Resolved, model: &Network, set: &WindowSet, device: &
         rows += batch.batch * (batch.steps - skip);
     }
     let rmse = squares.iter().map(|s| (s / rows.max(1) as f64).sqrt()).collect();
-    (loss_sum / batches.max(1) as f64, rmse)
+    SetEvaluation { loss: loss_sum / batches.max(1) as f64, rmse, rows }
 }
 
+/// The validation of several datasets as one: the loss weighted by the sampling weights,
+/// the RMSE over all their rows.
+fn combine(evaluations: &[(f32, SetEvaluation)]) -> (f64, Vec<f64>) {
+    let weight: f64 = evaluations.iter().map(|(w, _)| f64::from(*w)).sum();
+    let loss = evaluations.iter().map(|(w, e)| f64::from(*w) * e.loss).sum::<f64>() / weight;
+    let rows: usize = evaluations.iter().map(|(_, e)| e.rows).sum();
+    let channels = evaluations.first().map_or(0, |(_, e)| e.rmse.len());
+    let rmse = (0..channels)
+        .map(|k| {
+            let squares: f64 = evaluations.iter().map(|(_, e)| e.rmse[k].powi(2) * e.rows as f64).sum();
+            (squares / rows.max(1) as f64).sqrt()
+        })
+        .collect();
+    (loss, rmse)
+}
+
+/// An epoch's batches, `(dataset, window indices)`: `weight × windows` draws of each
+/// dataset (whole shuffled passes, then part of one), cut into batches, interleaved at random
+/// when there are several datasets.
+fn epoch_batches(sets: &[(f32, &WindowSet)], batch_size: usize, seed: u64, epoch: usize) -> Vec<(usize, Vec<usize>)> {
+    let mut rng = StdRng::seed_from_u64(seed ^ (epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut batches = Vec::new();
+    for (dataset, (weight, set)) in sets.iter().enumerate() {
+        let n = set.windows.len();
+        let draws = ((f64::from(*weight) * n as f64).round() as usize).max(usize::from(n > 0));
+        let mut order: Vec<usize> = Vec::with_capacity(draws);
+        while order.len() < draws {
+            let mut pass: Vec<usize> = (0..n).collect();
+            pass.shuffle(&mut rng);
+            let missing = draws - order.len();
+            order.extend(pass.into_iter().take(missing));
+        }
+        batches.extend(order.chunks(batch_size).map(|chunk| (dataset, chunk.to_vec())));
+    }
+    if sets.len() > 1 {
+        batches.shuffle(&mut rng);
+    }
+    batches
+}
+
+/// A flight's per-channel RMSE, or the channel it lacks.
+pub type FlightRmse = std::result::Result<Vec<f64>, String>;
+
 /// Per-channel RMSE (physical units, rows after the loss warm-up) of the model over whole
-/// flights, e.g. imported real logs; `None` for a flight without every channel.
+/// flights, e.g. imported real logs; for a flight without every channel, the one it lacks.
 pub fn evaluate_flights(
     resolved: &Resolved,
     model: &Network,
     flights: &[(String, datagen::log::FlightLog)],
     device: &Device,
-) -> Result<Vec<(String, Option<Vec<f64>>)>> {
+) -> Result<Vec<(String, FlightRmse)>> {
     let c = &resolved.config;
     let (inputs, targets) = c.data.validate(&resolved.path)?;
     let model = model.valid();
     let mut results = Vec::with_capacity(flights.len());
     for (name, log) in flights {
-        let Some(sequence) = c.data.sequence(log, name, &inputs, &targets) else {
-            results.push((name.clone(), None));
-            continue;
+        let sequence = match c.data.sequence(log, name, &inputs, &targets) {
+            Ok(sequence) => sequence,
+            Err(missing) => {
+                results.push((name.clone(), Err(missing)));
+                continue;
+            }
         };
         let set = WindowSet {
             windows: vec![(0, 0)],
@@ -159,9 +227,9 @@ pub fn evaluate_flights(
             input_channels: inputs.len(),
             target_channels: targets.len(),
             sequences: vec![sequence],
-            skipped_flights: 0,
+            skipped: Vec::new(),
         };
-        results.push((name.clone(), Some(evaluate(resolved, &model, &set, device).1)));
+        results.push((name.clone(), Ok(evaluate(resolved, &model, &set, device).rmse)));
     }
     Ok(results)
 }
@@ -233,14 +301,24 @@ pub fn load_weights(path: &Path, resolved: &Resolved, device: &Device) -> Result
     Ok(load_checkpoint(path, resolved, template)?.model)
 }
 
+/// `metrics.csv`: per epoch, the losses, the validation RMSE per target and, with several
+/// datasets, each dataset's (`val_loss@NAME`, `val_rmse_TARGET@NAME`).
 fn write_metrics(path: &Path, targets: &[String], metrics: &[EpochMetrics]) -> Result<()> {
     write_atomically(path, |out| {
         let io = |e| Error::io(path, e);
-        let columns: Vec<String> = targets.iter().map(|t| format!("val_rmse_{t}")).collect();
+        let mut columns: Vec<String> = targets.iter().map(|t| format!("val_rmse_{t}")).collect();
+        for d in metrics.first().map_or(&[][..], |m| &m.validation_by_dataset) {
+            columns.push(format!("val_loss@{}", d.dataset));
+            columns.extend(targets.iter().map(|t| format!("val_rmse_{t}@{}", d.dataset)));
+        }
         writeln!(out, "epoch,train_loss,val_loss,{},wall_s", columns.join(",")).map_err(io)?;
         for m in metrics {
-            let rmse: Vec<String> = m.validation_rmse.iter().map(|r| format!("{r}")).collect();
-            writeln!(out, "{},{},{},{},{}", m.epoch, m.train_loss, m.validation_loss, rmse.join(","), m.wall_s)
+            let mut values: Vec<String> = m.validation_rmse.iter().map(|r| format!("{r}")).collect();
+            for d in &m.validation_by_dataset {
+                values.push(format!("{}", d.loss));
+                values.extend(d.rmse.iter().map(|r| format!("{r}")));
+            }
+            writeln!(out, "{},{},{},{},{}", m.epoch, m.train_loss, m.validation_loss, values.join(","), m.wall_s)
                 .map_err(io)?;
         }
         Ok(())
@@ -255,18 +333,36 @@ pub trait Progress {
     fn batch(&self, done: usize, running_loss: f64);
     /// An epoch finished.
     fn epoch_done(&self, metrics: &EpochMetrics, best: bool);
+    /// Something the user should know (e.g. a flight that gives no window).
+    fn note(&self, line: &str);
 }
 
 /// Trains the configured network (or resumes its run).
 pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Result<TrainSummary> {
     let c = &resolved.config;
-    let train_set = c.data.load(&resolved.path, &resolved.dataset, Split::Train)?;
-    let validation_set = c.data.load(&resolved.path, &resolved.dataset, Split::Validation)?;
-    check_windows(resolved, &train_set, "training")?;
-    check_windows(resolved, &validation_set, "validation")?;
+    let mut train_sets = Vec::with_capacity(resolved.datasets.len());
+    let mut validation_sets = Vec::with_capacity(resolved.datasets.len());
+    for dataset in &resolved.datasets {
+        let train_set = c.data.load(&resolved.path, dataset, Split::Train)?;
+        let validation_set = c.data.load(&resolved.path, dataset, Split::Validation)?;
+        for (set, split) in [(&train_set, "training"), (&validation_set, "validation")] {
+            for (flight, reason) in &set.skipped {
+                progress.note(&format!("{}: {split} flight {flight} not used: {reason}", dataset.name));
+            }
+        }
+        check_windows(resolved, dataset, &train_set, "training")?;
+        train_sets.push(train_set);
+        validation_sets.push((dataset, validation_set));
+    }
+    validation_sets.retain(|(_, set)| !set.windows.is_empty());
+    if validation_sets.is_empty() {
+        let first = &resolved.datasets[0];
+        let set = c.data.load(&resolved.path, first, Split::Validation)?;
+        check_windows(resolved, first, &set, "validation")?;
+    }
+    let (inputs, outputs) = (train_sets[0].input_channels, train_sets[0].target_channels);
     let device = c.backend.device(true);
     let valid_device = c.backend.device(false);
-    let (inputs, outputs) = (train_set.input_channels, train_set.target_channels);
     let run_dir = &resolved.run_dir;
     std::fs::create_dir_all(run_dir).map_err(|e| Error::io(run_dir, e))?;
     let checkpoint_path = run_dir.join(CHECKPOINT);
@@ -305,16 +401,16 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
 
     for epoch in state.epochs_done..c.epochs {
         let started = std::time::Instant::now();
-        let mut order: Vec<usize> = (0..train_set.windows.len()).collect();
-        order.shuffle(&mut StdRng::seed_from_u64(c.seed ^ (epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15)));
-        let mut batches: Vec<&[usize]> = order.chunks(c.batch_size).collect();
+        let weighted: Vec<(f32, &WindowSet)> =
+            resolved.datasets.iter().zip(&train_sets).map(|(d, set)| (d.weight, set)).collect();
+        let mut batches = epoch_batches(&weighted, c.batch_size, c.seed, epoch);
         if c.max_batches_per_epoch > 0 {
             batches.truncate(c.max_batches_per_epoch);
         }
         progress.epoch(epoch + 1, c.epochs, batches.len());
         let mut loss_sum = 0.0_f64;
-        for (i, chunk) in batches.iter().enumerate() {
-            let batch = train_set.batch(chunk);
+        for (i, (dataset, chunk)) in batches.iter().enumerate() {
+            let batch = train_sets[*dataset].batch(chunk);
             let (x, y) = batch_tensors(&batch, inputs, outputs, &device);
             let loss = c.loss.loss(model.forward(x), y);
             let value = f64::from(loss.clone().into_scalar::<f32>());
@@ -341,12 +437,24 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         }
         let train_loss = loss_sum / batches.len().max(1) as f64;
         state.reference_loss.get_or_insert(train_loss);
-        let (validation_loss, validation_rmse) = evaluate(resolved, &model, &validation_set, &valid_device);
+        let evaluations: Vec<(&ResolvedDataset, SetEvaluation)> =
+            validation_sets.iter().map(|(d, set)| (*d, evaluate(resolved, &model, set, &valid_device))).collect();
+        let (validation_loss, validation_rmse) =
+            combine(&evaluations.iter().map(|(d, e)| (d.weight, e.clone())).collect::<Vec<_>>());
+        let validation_by_dataset = if resolved.datasets.len() > 1 {
+            evaluations
+                .into_iter()
+                .map(|(d, e)| DatasetValidation { dataset: d.name.clone(), loss: e.loss, rmse: e.rmse })
+                .collect()
+        } else {
+            Vec::new()
+        };
         let metrics = EpochMetrics {
             epoch: epoch + 1,
             train_loss,
             validation_loss,
             validation_rmse,
+            validation_by_dataset,
             wall_s: started.elapsed().as_secs_f64(),
         };
         let best = validation_loss < state.best_validation_loss;
@@ -376,20 +484,26 @@ fn run_identity(resolved: &Resolved) -> Result<String> {
     toml::to_string(&c).map_err(|e| Error::file(&resolved.path, format!("cannot serialise: {e}")))
 }
 
-fn check_windows(resolved: &Resolved, set: &WindowSet, split: &str) -> Result<()> {
+fn check_windows(resolved: &Resolved, dataset: &ResolvedDataset, set: &WindowSet, split: &str) -> Result<()> {
     if !set.windows.is_empty() {
         return Ok(());
     }
-    let longest = set.sequences.iter().map(|s| s.steps).max().unwrap_or(0);
-    let message = if set.sequences.is_empty() {
-        format!("no {split} flight of {} has every channel the config names", resolved.dataset.display())
-    } else {
-        format!(
-            "= {} steps is longer than every {split} flight (the longest has {longest})",
-            resolved.config.data.window_steps
-        )
+    let path = dataset.path.display();
+    let longest = set.skipped.iter().filter_map(|(_, u)| if let Unused::Short(n) = u { Some(*n) } else { None }).max();
+    let (key, message) = match (longest, set.skipped.first()) {
+        (Some(longest), _) => (
+            dataset.window_key.as_str(),
+            format!(
+                "= {} steps is longer than every {split} flight of {path} with every channel (the longest has {longest})",
+                dataset.window_steps
+            ),
+        ),
+        (None, Some((_, reason))) => {
+            (dataset.key.as_str(), format!("no {split} flight of {path} has every channel the config names ({reason})"))
+        }
+        (None, None) => (dataset.key.as_str(), format!("{path} has no {split} flight")),
     };
-    Err(Error::key(&resolved.path, "data.window_steps", message))
+    Err(Error::key(&resolved.path, key, message))
 }
 
 /// The checkpoint files of a run directory: (latest, best).
@@ -412,5 +526,52 @@ pub fn checkpoint_path(run_dir: &Path, which: Which) -> PathBuf {
     match which {
         Which::Best => best,
         Which::Latest => latest,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn windows(count: usize) -> WindowSet {
+        WindowSet {
+            sequences: Vec::new(),
+            windows: (0..count).map(|w| (0, w)).collect(),
+            window_steps: 1,
+            input_channels: 1,
+            target_channels: 1,
+            skipped: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn an_epoch_draws_each_dataset_by_its_weight() {
+        let (a, b) = (windows(10), windows(4));
+        let batches = epoch_batches(&[(1.0, &a), (2.5, &b)], 3, 7, 0);
+        let drawn = |dataset: usize| -> Vec<usize> {
+            let mut counts = vec![0; [10, 4][dataset]];
+            for (_, chunk) in batches.iter().filter(|(d, _)| *d == dataset) {
+                chunk.iter().for_each(|&w| counts[w] += 1);
+            }
+            counts
+        };
+        // Weight 1: every window once. Weight 2.5 of 4 windows: 10 draws, two whole passes
+        // and half of a third.
+        assert_eq!(drawn(0), vec![1; 10]);
+        let b_counts = drawn(1);
+        assert_eq!(b_counts.iter().sum::<usize>(), 10);
+        assert!(b_counts.iter().all(|c| (2..=3).contains(c)), "{b_counts:?}");
+        // Batches of one dataset each, 3 windows (the last of each dataset shorter).
+        assert_eq!(batches.len(), 8);
+        assert!(batches.iter().all(|(_, chunk)| (1..=3).contains(&chunk.len())));
+        // A lone dataset at weight 1 is drawn as single-dataset training always was: one
+        // shuffled pass in chunks, in order.
+        let single = epoch_batches(&[(1.0, &a)], 3, 7, 0);
+        let mut order: Vec<usize> = (0..10).collect();
+        order.shuffle(&mut StdRng::seed_from_u64(7 ^ 0x9E37_79B9_7F4A_7C15));
+        assert_eq!(single, order.chunks(3).map(|c| (0, c.to_vec())).collect::<Vec<_>>());
+        // Deterministic per (seed, epoch).
+        assert_eq!(batches, epoch_batches(&[(1.0, &a), (2.5, &b)], 3, 7, 0));
+        assert_ne!(batches, epoch_batches(&[(1.0, &a), (2.5, &b)], 3, 7, 1));
     }
 }

@@ -17,6 +17,7 @@ impl Progress for Quiet {
     fn epoch(&self, _: usize, _: usize, _: usize) {}
     fn batch(&self, _: usize, _: f64) {}
     fn epoch_done(&self, _: &snn_train::train::EpochMetrics, _: bool) {}
+    fn note(&self, _: &str) {}
 }
 
 /// A small dataset of 30 s flights (long enough for a parity vector), once per test binary.

@@ -61,6 +61,7 @@ impl Progress for Quiet {
     fn epoch(&self, _: usize, _: usize, _: usize) {}
     fn batch(&self, _: usize, _: f64) {}
     fn epoch_done(&self, _: &EpochMetrics, _: bool) {}
+    fn note(&self, _: &str) {}
 }
 
 impl PipelineProgress for Quiet {
@@ -121,6 +122,29 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         for log in imported {
             assert!(!datagen::log::FlightLog::read(&log).unwrap().is_empty());
         }
+        // Leave-one-log-out (pipeline.toml: every log): per fold a real dataset holding that
+        // log out for test, estimators trained on both datasets, cascades exported.
+        let logs = datagen::real::recorded_logs(real).unwrap();
+        for log in &logs {
+            let name = log.file_name().unwrap().to_string_lossy().into_owned();
+            let fold = run.join("folds").join(log.file_stem().unwrap());
+            let manifest = datagen::dataset::Manifest::load(&fold.join("real")).unwrap();
+            let held_out: Vec<_> = manifest
+                .flights
+                .iter()
+                .filter(|f| f.split == datagen::dataset::Split::Test)
+                .map(|f| f.recorded.as_ref().unwrap().source.clone())
+                .collect();
+            assert_eq!(held_out, std::slice::from_ref(&name), "{name}");
+            assert!(manifest.flights.iter().all(|f| f.group == datagen::dataset::Group::Real));
+            for network in ["est", "ann-est"] {
+                let metrics = std::fs::read_to_string(fold.join("train").join(network).join("metrics.csv")).unwrap();
+                assert!(metrics.lines().next().unwrap().contains("val_loss@synthetic"), "{name} {network}");
+            }
+            for cascade in ["snn-pitch", "ann-pitch"] {
+                Deployed::load(cascade, &fold.join(format!("{cascade}.snn"))).unwrap();
+            }
+        }
     }
     // Trained networks: checkpoints and metrics of both epochs.
     for name in ["est", "ctrl-pitch", "ctrl-yaw", "ctrl-pwm", "ann-est", "ann-ctrl-pitch", "ann-ctrl-yaw"] {
@@ -173,6 +197,7 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         assert!(report.contains(title), "report lacks {title:?}:\n{report}");
     }
     assert_eq!(report.contains("### Real flight logs"), real.is_some());
+    assert_eq!(report.contains("SNN (real + sim, log held out)"), real.is_some());
     for plot in ["estimates", "offsets", "tracking-pitch", "tracking-yaw", "sweep", "cost"] {
         let (width, height) = png_size(&run.join(format!("report/{plot}.png")));
         assert!(width >= 800 && height >= 300, "{plot}: {width}×{height}");
@@ -205,7 +230,15 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     let changed = snn_train::lab::pipeline::run(&LoadedPipeline::load(&config, &[]).unwrap(), &Quiet).unwrap();
     let ran: Vec<String> =
         changed.stages.iter().filter(|s| s.outcome != Outcome::Skipped).map(|s| s.name.clone()).collect();
-    assert_eq!(ran, ["train-ctrl-pitch", "export-snn-pitch", "report"]);
+    let mut expected = vec!["train-ctrl-pitch".to_owned(), "export-snn-pitch".to_owned()];
+    if let Some(real) = &real {
+        // The folds fly the same pitch controller.
+        for log in datagen::real::recorded_logs(real).unwrap() {
+            expected.push(format!("fold-{}-export-snn-pitch", log.file_stem().unwrap().to_string_lossy()));
+        }
+    }
+    expected.push("report".to_owned());
+    assert_eq!(ran, expected);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -225,5 +258,7 @@ fn bad_pipeline_configs_are_refused_naming_the_key() {
     refused(&["evaluation.flights=0"], "evaluation.flights");
     refused(&["real_logs=\"/nonexistent/airpulse\""], "real_logs");
     refused(&["networks.unknown=\"x.toml\""], "unknown");
+    refused(&["real_training.weight=0.0"], "real_training.weight");
+    refused(&["real_training.window_steps=0"], "real_training.window_steps");
     let _ = std::fs::remove_dir_all(&dir);
 }

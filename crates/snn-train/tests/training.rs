@@ -161,7 +161,7 @@ fn bad_configs_are_refused_before_training() {
         ("[data]\ninput_scale = [1.0, 2.0]", "key `data.input_scale`: has 2 values but data.inputs names 6 channels"),
         (
             "[data]\nwindow_steps = 5000",
-            "key `data.window_steps`: = 5000 steps is longer than every training flight (the longest has 1000)",
+            "key `data.window_steps`: = 5000 steps is longer than every training flight of ",
         ),
         ("[model]\nrecurrent = [true]", "key `model.recurrent`"),
         ("epochs = 0", "key `epochs`: must be ≥ 1"),
@@ -200,4 +200,76 @@ fn bad_configs_are_refused_before_training() {
     .unwrap();
     let stderr = String::from_utf8_lossy(&snn_train(&["--config", &path.to_string_lossy()]).stderr).into_owned();
     assert!(stderr.contains("key `data.dataset`: /nonexistent/data is not a datagen dataset"), "{stderr}");
+}
+
+/// A config of the estimator's quick variant with `extra` datasets (a TOML array), writing to `dir`.
+fn config_with_extra(dir: &Path, extra: &str) -> PathBuf {
+    let path = config(dir, "");
+    let text = std::fs::read_to_string(&path).unwrap() + &format!("extra_datasets = {extra}\n");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn several_datasets_are_sampled_by_weight_and_validated_each() {
+    let dir = scratch("datasets");
+    let data = quick_dataset().to_string_lossy().into_owned();
+    let path = config_with_extra(
+        &dir,
+        &format!("[{{ path = {data:?}, weight = 0.5, name = \"copy\", window_steps = 300, stride_steps = 300 }}]"),
+    );
+    let output = snn_train(&["--config", &path.to_string_lossy(), "--set", "epochs=1"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let metrics = std::fs::read_to_string(dir.join("run/metrics.csv")).unwrap();
+    let mut lines = metrics.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let values: Vec<f64> = lines.next().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    let at = |name: &str| values[header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no {name}"))];
+    let primary = quick_dataset().file_name().unwrap().to_string_lossy().into_owned();
+    for target in ["roll_deg", "pitch_deg", "yaw_rate_slow_dps"] {
+        assert!(at(&format!("val_rmse_{target}@{primary}")).is_finite());
+        assert!(at(&format!("val_rmse_{target}@copy")).is_finite());
+    }
+    // The validation loss is the sampling-weighted mean of the datasets' losses.
+    let combined = (at(&format!("val_loss@{primary}")) + 0.5 * at("val_loss@copy")) / 1.5;
+    assert!((at("val_loss") - combined).abs() <= 1e-9 * combined.abs(), "{} vs {combined}", at("val_loss"));
+    // Shorter windows over the same flights score differently: the two are not one figure.
+    assert_ne!(at(&format!("val_loss@{primary}")), at("val_loss@copy"));
+}
+
+#[test]
+fn bad_dataset_lists_are_refused_naming_the_key() {
+    let dir = scratch("bad-datasets");
+    let data = quick_dataset().to_string_lossy().into_owned();
+    let primary = quick_dataset().file_name().unwrap().to_string_lossy().into_owned();
+    let cases = [
+        (
+            format!("[{{ path = {data:?}, weight = 0.0, name = \"b\" }}]"),
+            "key `data.extra_datasets[0].weight`: must be finite and > 0".to_owned(),
+        ),
+        (
+            format!("[{{ path = {data:?}, weight = -2.0, name = \"b\" }}]"),
+            "key `data.extra_datasets[0].weight`".to_owned(),
+        ),
+        (
+            format!("[{{ path = {data:?}, weight = 2.0 }}]"),
+            format!("key `data.extra_datasets[0].name`: \"{primary}\" names another dataset"),
+        ),
+        (
+            format!("[{{ path = {data:?}, weight = 1.0, name = \"b\", window_steps = 50 }}]"),
+            "key `loss.warmup_steps`: must be shorter than the windows of data.extra_datasets[0]".to_owned(),
+        ),
+        (
+            "[{ path = \"/nonexistent/real\", weight = 1.0 }]".to_owned(),
+            "key `data.extra_datasets[0]`: /nonexistent/real is not a datagen dataset".to_owned(),
+        ),
+    ];
+    for (i, (extra, expected)) in cases.iter().enumerate() {
+        let case = dir.join(format!("case{i}"));
+        std::fs::create_dir_all(&case).unwrap();
+        let path = config_with_extra(&case, extra);
+        let stderr = String::from_utf8_lossy(&snn_train(&["--config", &path.to_string_lossy()]).stderr).into_owned();
+        assert!(stderr.contains(expected.as_str()), "{extra}: {stderr}");
+        assert!(!case.join("run").exists(), "{extra}: a run directory was created");
+    }
 }

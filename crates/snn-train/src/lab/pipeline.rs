@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::config::{Resolved, TrainConfig};
+use crate::dataset::ResolvedDataset;
 use crate::deployment::Deployed;
 use crate::error::{Error, Result};
 use crate::export::PARITY_STEPS;
@@ -55,7 +56,25 @@ pub struct PipelineConfig {
     #[serde(default)]
     pub training_overrides: Vec<String>,
     pub networks: NetworkConfigs,
+    /// Real + synthetic training, evaluated leave-one-log-out; none: simulation only.
+    #[serde(default)]
+    pub real_training: Option<RealTraining>,
     pub evaluation: EvaluationConfig,
+}
+
+/// `[real_training]`: each fold holds one real log out, and retrains the estimators (SNN
+/// and ANN) on the synthetic dataset plus the other real logs; the held-out log is scored by
+/// them beside the simulation-only networks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealTraining {
+    /// Sampling weight of the real flights' windows (the synthetic dataset's is 1).
+    pub weight: f32,
+    /// Window length and stride over the real flights, steps.
+    pub window_steps: usize,
+    pub stride_steps: usize,
+    /// Folds run: the first `folds` usable logs (file order) are each held out once; 0: all.
+    pub folds: usize,
 }
 
 /// `[networks]`: training configs. Their `data.dataset` and `out` are replaced by the
@@ -235,6 +254,14 @@ impl LoadedPipeline {
         if has("ann_yaw_controller") && !has("ann_estimator") {
             return Err(Error::key(path, "networks.ann_yaw_controller", "needs networks.ann_estimator"));
         }
+        if let Some(r) = &config.real_training {
+            if !(r.weight.is_finite() && r.weight > 0.0) {
+                return Err(Error::key(path, "real_training.weight", "must be finite and > 0"));
+            }
+            if r.window_steps == 0 || r.stride_steps == 0 {
+                return Err(Error::key(path, "real_training.window_steps", "and stride_steps must be ≥ 1"));
+            }
+        }
         let real_logs = config.real_logs.as_ref().map(|r| folder.join(r));
         if let Some(real) = &real_logs
             && !real.is_dir()
@@ -284,7 +311,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
     let real_dir = out.join("real");
     let mut real_hash = String::new();
     if let Some(folder) = &pipeline.real_logs {
-        let recorded = recorded_logs(folder)?;
+        let recorded = datagen::real::recorded_logs(folder)?;
         let mut parts: Vec<Vec<u8>> = vec![
             b"real".to_vec(),
             VERSION.to_vec(),
@@ -311,7 +338,16 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
     let mut trained: Vec<Trained> = Vec::new();
     for (key, config_path) in &pipeline.networks {
         let mut resolved = TrainConfig::load(config_path, &c.training_overrides)?;
-        resolved.dataset = data_dir.clone();
+        let data = &resolved.config.data;
+        resolved.datasets = vec![ResolvedDataset {
+            name: "synthetic".to_owned(),
+            path: data_dir.clone(),
+            weight: 1.0,
+            window_steps: data.window_steps,
+            stride_steps: data.stride_steps,
+            key: "data.dataset".to_owned(),
+            window_key: "data.window_steps".to_owned(),
+        }];
         resolved.run_dir = out.join("train").join(&resolved.config.name);
         if trained.iter().any(|t| t.resolved.config.name == resolved.config.name) {
             return Err(Error::key(
@@ -337,46 +373,112 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
         let find = |key: &str| trained.iter().find(|t| t.key == key);
         let (Some(estimator), Some(controller)) = (find(estimator_key), find(controller_key)) else { continue };
         let artifact = artifacts_dir.join(format!("{cascade}.snn"));
-        let (parity, flight) = (crate::export::parity_path(&artifact), crate::export::flight_path(&artifact));
-        let summary = artifact.with_extension("export.txt");
         let export_hash = hash(&[b"export", VERSION, estimator.hash.as_bytes(), controller.hash.as_bytes()]);
-        stages.run(
-            &format!("export-{cascade}"),
+        let stage = format!("export-{cascade}");
+        export_cascade(
+            &stages,
+            &stage,
             &export_hash,
-            &[&artifact, &parity, &flight, &summary],
+            estimator,
+            controller,
+            &artifact,
+            &parity_flight,
+            &stack,
             progress,
             &mut records,
-            |_| {
-                let report = crate::export::export(
-                    &estimator.resolved,
-                    Some(&controller.resolved),
-                    Which::Best,
-                    &artifact,
-                    Some(&parity_flight),
-                    &stack,
-                )?;
-                let text = crate::lab::report::parity_markdown(&report);
-                if !report.passes() {
-                    return Err(Error::file(
-                        &artifact,
-                        format!(
-                            "parity check failed: a runtime does not compute what the trained model computes\n{text}"
-                        ),
-                    ));
-                }
-                write_atomically(&summary, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(&summary, e)))
-            },
         )?;
         exported.push((cascade, artifact, export_hash));
     }
 
-    // 5. Evaluation and report.
+    // 5. Leave-one-log-out: each fold retrains the estimators on the synthetic flights plus
+    // the other real logs and exports them with the simulation-only controllers.
+    let mut folds: Vec<Fold> = Vec::new();
+    let mut unusable: Vec<(String, String)> = Vec::new();
+    if let (Some(folder), Some(real_training)) = (&pipeline.real_logs, &c.real_training) {
+        let mut usable = Vec::new();
+        for file in datagen::real::recorded_logs(folder)? {
+            let name = file.file_name().unwrap_or_default().to_string_lossy().into_owned();
+            let log = FlightLog::read(&real_dir.join(&name))?;
+            match datagen::real::unusable_reason(&log, stack.sample_period_s()) {
+                Some(reason) => {
+                    progress.training().note(&format!("real log {name} is not trained on: {reason}"));
+                    unusable.push((name, reason));
+                }
+                None => usable.push(name),
+            }
+        }
+        if usable.len() < 2 {
+            progress.training().note(&format!(
+                "leave-one-log-out needs two real logs that can be trained on; {} has {}",
+                folder.display(),
+                usable.len()
+            ));
+            usable.clear();
+        }
+        let count = if real_training.folds == 0 { usable.len() } else { real_training.folds.min(usable.len()) };
+        let real_text = toml::to_string(real_training).map_err(|e| Error::file(&pipeline.path, e.to_string()))?;
+        for held_out in usable.iter().take(count) {
+            let stem = Path::new(held_out).file_stem().unwrap_or_default().to_string_lossy().into_owned();
+            let fold_dir = out.join("folds").join(&stem);
+            let dataset_dir = fold_dir.join("real");
+            let fold_hash = hash(&[b"fold", VERSION, real_hash.as_bytes(), held_out.as_bytes()]);
+            stages.run(&format!("fold-{stem}-data"), &fold_hash, &[&dataset_dir], progress, &mut records, |_| {
+                let split = datagen::real::RealSplit { validation: Vec::new(), test: vec![held_out.clone()] };
+                datagen::real::build(folder, &pipeline.mapping, &stack, &split, true, &dataset_dir).map(drop)
+            })?;
+            let mut fold = Fold { log: held_out.clone(), artifacts: Vec::new() };
+            for (cascade, estimator_key, controller_key) in
+                [("snn-pitch", "estimator", "pitch_controller"), ("ann-pitch", "ann_estimator", "ann_pitch_controller")]
+            {
+                let find = |key: &str| trained.iter().find(|t| t.key == key);
+                let (Some(base), Some(controller)) = (find(estimator_key), find(controller_key)) else { continue };
+                let mut resolved = base.resolved.clone();
+                resolved.run_dir = fold_dir.join("train").join(&resolved.config.name);
+                resolved.datasets.push(ResolvedDataset {
+                    name: "real".to_owned(),
+                    path: dataset_dir.clone(),
+                    weight: real_training.weight,
+                    window_steps: real_training.window_steps,
+                    stride_steps: real_training.stride_steps,
+                    key: "real_training".to_owned(),
+                    window_key: "real_training.window_steps".to_owned(),
+                });
+                let train_hash =
+                    hash(&[b"fold-train", VERSION, base.hash.as_bytes(), fold_hash.as_bytes(), real_text.as_bytes()]);
+                let stage = format!("fold-{stem}-train-{}", resolved.config.name);
+                stages.run(&stage, &train_hash, &[&resolved.run_dir], progress, &mut records, |_| {
+                    crate::train::train(&resolved, true, progress.training()).map(drop)
+                })?;
+                let estimator = Trained { key: estimator_key, resolved, hash: train_hash };
+                let artifact = fold_dir.join(format!("{cascade}.snn"));
+                let export_hash = hash(&[b"export", VERSION, estimator.hash.as_bytes(), controller.hash.as_bytes()]);
+                let stage = format!("fold-{stem}-export-{cascade}");
+                export_cascade(
+                    &stages,
+                    &stage,
+                    &export_hash,
+                    &estimator,
+                    controller,
+                    &artifact,
+                    &parity_flight,
+                    &stack,
+                    progress,
+                    &mut records,
+                )?;
+                fold.artifacts.push((cascade, artifact, export_hash));
+            }
+            folds.push(fold);
+        }
+    }
+
+    // 6. Evaluation and report.
     let report_dir = out.join("report");
     let evaluation_text =
         toml::to_string(&pipeline.config.evaluation).map_err(|e| Error::file(&pipeline.path, e.to_string()))?;
     let mut parts: Vec<&[u8]> =
         vec![b"report", VERSION, evaluation_text.as_bytes(), data_hash.as_bytes(), real_hash.as_bytes()];
     parts.extend(exported.iter().map(|(_, _, h)| h.as_bytes()));
+    parts.extend(folds.iter().flat_map(|f| f.artifacts.iter().map(|(_, _, h)| h.as_bytes())));
     let report_hash = hash(&parts);
     let report_path = report_dir.join("report.md");
     let stage_records = records.clone();
@@ -384,7 +486,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
         let deployed: Vec<Deployed> =
             exported.iter().map(|(name, path, _)| Deployed::load(name, path)).collect::<Result<_>>()?;
         let real_logs = match &pipeline.real_logs {
-            Some(folder) => recorded_logs(folder)?
+            Some(folder) => datagen::real::recorded_logs(folder)?
                 .iter()
                 .map(|f| {
                     let name = f.file_name().unwrap_or_default();
@@ -393,25 +495,109 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 .collect::<Result<Vec<_>>>()?,
             None => Vec::new(),
         };
-        let report = evaluate(pipeline, &dataset_config, &data_dir, &deployed, &trained, &real_logs, &artifacts_dir)?;
+        let folds: Vec<(String, Vec<Deployed>)> = folds
+            .iter()
+            .map(|f| {
+                let deployed =
+                    f.artifacts.iter().map(|(name, path, _)| Deployed::load(name, path)).collect::<Result<_>>()?;
+                Ok((f.log.clone(), deployed))
+            })
+            .collect::<Result<_>>()?;
+        let real = RealEvaluation { logs: &real_logs, folds: &folds, unusable: &unusable };
+        let report = evaluate(pipeline, &dataset_config, &data_dir, &deployed, &trained, &real, &artifacts_dir)?;
         crate::lab::report::write(&report_dir, &report, &stage_records, stack.sample_period_s(), &stack)
     })?;
     let text = std::fs::read_to_string(&report_path).map_err(|e| Error::io(&report_path, e))?;
     Ok(PipelineSummary { out: out.clone(), report: report_path, tables: text, stages: records })
 }
 
-/// The recorded logs of a folder, sorted.
-fn recorded_logs(folder: &Path) -> Result<Vec<PathBuf>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(folder)
-        .map_err(|e| Error::io(folder, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(Error::file(folder, "holds no recorded logs (*.csv)"));
+/// The real-log table: per log, each kind's simulation-only cascade and, when a fold held
+/// the log out, that fold's real + synthetic cascade.
+fn real_table(
+    kinds: &[(&str, Instances)],
+    real: &RealEvaluation,
+    stack: &snn_infer::stack::StackConfig,
+    segments: Segments,
+) -> Result<crate::lab::evaluation::tables::Table> {
+    let mut columns: Vec<String> = kinds.iter().map(|(n, _)| format!("{n} (sim)")).collect();
+    let fold_kinds: Vec<&str> =
+        kinds.iter().map(|(n, _)| if *n == "SNN" { "snn-pitch" } else { "ann-pitch" }).collect();
+    if !real.folds.is_empty() {
+        columns.extend(kinds.iter().map(|(n, _)| format!("{n} (real + sim, log held out)")));
     }
-    Ok(files)
+    let scored: Vec<_> = real
+        .logs
+        .iter()
+        .map(|(name, log)| {
+            let mut cascades: Vec<Option<&Deployed>> = kinds.iter().map(|(_, i)| Some(i.pitch)).collect();
+            if !real.folds.is_empty() {
+                let fold = real.folds.iter().find(|(held_out, _)| held_out == name);
+                cascades.extend(
+                    fold_kinds.iter().map(|k| fold.and_then(|(_, deployed)| deployed.iter().find(|d| d.name == *k))),
+                );
+            }
+            (name.clone(), log, cascades)
+        })
+        .collect();
+    let mut table = real_log_table(&columns, &scored, stack, segments)?;
+    table.note.push_str(
+        " \"sim\": the pipeline's networks, trained on simulated flights only (the simulator was calibrated on real logs, these among them). \"real + sim\": estimators retrained on the synthetic flights plus every other real log (leave-one-log-out), with the same controllers; a log's cell is empty where no fold held it out.",
+    );
+    for (log, reason) in real.unusable {
+        table.note.push_str(&format!(" {log} is not trained on: {reason}."));
+    }
+    Ok(table)
+}
+
+/// One leave-one-log-out fold: the held-out log and its cascades `(name, artifact, hash)`.
+struct Fold {
+    log: String,
+    artifacts: Vec<(&'static str, PathBuf, String)>,
+}
+
+/// The real logs as the report scores them.
+struct RealEvaluation<'a> {
+    logs: &'a [(String, FlightLog)],
+    /// Per fold, the held-out log and the cascades that never saw it.
+    folds: &'a [(String, Vec<Deployed>)],
+    /// Logs not trained on, and why.
+    unusable: &'a [(String, String)],
+}
+
+/// Exports and parity-checks a cascade as a stage (its summary beside the artifact).
+#[allow(clippy::too_many_arguments)]
+fn export_cascade(
+    stages: &Stages,
+    stage: &str,
+    export_hash: &str,
+    estimator: &Trained,
+    controller: &Trained,
+    artifact: &Path,
+    parity_flight: &Path,
+    stack: &snn_infer::stack::StackConfig,
+    progress: &dyn PipelineProgress,
+    records: &mut Vec<StageRecord>,
+) -> Result<()> {
+    let (parity, flight) = (crate::export::parity_path(artifact), crate::export::flight_path(artifact));
+    let summary = artifact.with_extension("export.txt");
+    stages.run(stage, export_hash, &[artifact, &parity, &flight, &summary], progress, records, |_| {
+        let report = crate::export::export(
+            &estimator.resolved,
+            Some(&controller.resolved),
+            Which::Best,
+            artifact,
+            Some(parity_flight),
+            stack,
+        )?;
+        let text = crate::lab::report::parity_markdown(&report);
+        if !report.passes() {
+            return Err(Error::file(
+                artifact,
+                format!("parity check failed: a runtime does not compute what the trained model computes\n{text}"),
+            ));
+        }
+        write_atomically(&summary, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(&summary, e)))
+    })
 }
 
 /// A baseline flight of the first synthetic scenario that flies both channels, long
@@ -437,7 +623,7 @@ fn evaluate(
     data_dir: &Path,
     deployed: &[Deployed],
     trained: &[Trained],
-    real_logs: &[(String, FlightLog)],
+    real: &RealEvaluation,
     artifacts_dir: &Path,
 ) -> Result<Report> {
     let stack = &dataset.stack;
@@ -460,8 +646,7 @@ fn evaluate(
         .map(|f| Ok((f.file.clone(), FlightLog::read(&data_dir.join(&f.file))?)))
         .collect::<Result<_>>()?;
     let offline = offline_table(&kinds, &test, stack, segments)?;
-    let estimators: Vec<(&str, &Deployed)> = kinds.iter().map(|(n, i)| (*n, i.pitch)).collect();
-    let real = (!real_logs.is_empty()).then(|| real_log_table(&estimators, real_logs, stack, segments)).transpose()?;
+    let real = (!real.logs.is_empty()).then(|| real_table(&kinds, real, stack, segments)).transpose()?;
     let closed_loop = closed_loop_evaluation(dataset, evaluation, &kinds, segments)?;
     let yaw_networks: Vec<(&str, &Deployed)> = kinds.iter().filter_map(|(n, i)| i.yaw.map(|d| (*n, d))).collect();
     let hover = hover(dataset, evaluation, &yaw_networks)?;

@@ -121,6 +121,7 @@ pub fn entries(scenario: &str, count: usize, duration_s: f32, frequency_hz: f32,
             frequency_hz: [frequency_hz; 2],
             // TOML integers are signed 64-bit.
             seed: (seed ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15)) >> 1,
+            recorded: None,
         })
         .collect()
 }

@@ -59,29 +59,44 @@ pub fn offline_table(
     })
 }
 
-/// Estimation on real logs against their onboard Madgwick, per log.
+/// Estimation on real logs against their onboard Madgwick, per log, and the offsets where a
+/// log has them (against its onboard PID; only a cascade whose controller drives that offset
+/// is scored on it). Each log names its cascade per column (`None`: an empty cell, e.g. no
+/// network of that column was held out from it).
 pub fn real_log_table(
-    estimators: &[(&str, &Deployed)],
-    logs: &[(String, FlightLog)],
+    columns: &[String],
+    logs: &[(String, &FlightLog, Vec<Option<&Deployed>>)],
     stack: &StackConfig,
     segments: Segments,
 ) -> Result<Table> {
+    let signals: Vec<Signal> = Signal::ESTIMATION.into_iter().chain([Signal::PitchOffset, Signal::YawOffset]).collect();
     let mut rows = Vec::new();
-    for (name, log) in logs {
+    for (name, log, cascades) in logs {
         let mut scores = Vec::new();
-        for (_, deployed) in estimators {
-            let mut s = Scores::default();
-            s.score(&Signal::ESTIMATION, &run_offline(deployed, log)?, log, stack, segments);
-            scores.push(s);
+        for deployed in cascades {
+            scores.push(match deployed {
+                Some(deployed) => {
+                    let mut s = Scores::default();
+                    s.score(&signals, &run_offline(deployed, log)?, log, stack, segments);
+                    Some(s)
+                }
+                None => None,
+            });
         }
-        for signal in Signal::ESTIMATION {
-            rows.push(TableRow::new(name, signal, scores.iter().map(|s| s.stat(signal))));
+        for &signal in &signals {
+            let cells: Vec<_> = scores.iter().map(|s| s.as_ref().and_then(|s| s.stat(signal))).collect();
+            if cells.iter().any(Option::is_some) {
+                rows.push(TableRow::new(name, signal, cells.into_iter()));
+            }
         }
     }
     Ok(Table {
         title: "Real flight logs".to_owned(),
-        note: "Estimators of the exported cascades over the imported AirPulse logs, against the onboard Madgwick filter (segment-level RMSE, deg).".to_owned(),
-        columns: estimators.iter().map(|(name, _)| name.to_string()).collect(),
+        note: format!(
+            "Exported cascades run by snn-infer over recorded logs: estimates against the onboard Madgwick filter, offsets against the onboard PID where the log has them (segment-level RMSE over {} s segments, deg).",
+            segments.steps as f32 * stack.sample_period_s()
+        ),
+        columns: columns.to_vec(),
         rows,
     })
 }

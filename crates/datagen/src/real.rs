@@ -1,0 +1,205 @@
+//! Real datasets: a folder of recorded logs, imported and labelled by replaying the baseline
+//! stack over each log's IMU (as the seed paper labels its real flights), in the directory
+//! format of a generated dataset — group `real`, one flight per log, split by log.
+//!
+//! `flights/NNNN.csv` holds the labels (the replayed stack: attitude, RLS means, offsets,
+//! yaw-rate target) with the log's IMU and references; `onboard/NNNN.csv` beside it holds the
+//! imported log itself, with what the robot computed onboard. The manifest records the
+//! SHA-256 of every recorded log and of the mapping, so a changed input is never mistaken for
+//! the dataset it was.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use snn_infer::stack::StackConfig;
+
+use crate::calibration::flapping_rows;
+use crate::dataset::{FlightEntry, GENERATOR, GenerationSummary, Group, Manifest, RecordedFlight, Split};
+use crate::error::{Error, Result};
+use crate::import::import;
+use crate::log::{Column, FlightLog};
+use crate::mapping::Mapping;
+use crate::replay::{Start, replay_stack};
+
+/// Shortest flapping time a log must hold to be trained on, s.
+pub const MIN_FLAPPING_S: f32 = 2.0;
+
+/// What a real dataset was imported from (its manifest's `[recorded]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealSource {
+    /// Folder of the recorded logs, as given.
+    pub folder: PathBuf,
+    /// The import mapping, as given, and the SHA-256 of its bytes.
+    pub mapping: PathBuf,
+    pub mapping_sha256: String,
+    /// `(file name, SHA-256)` of every recorded log used.
+    pub logs: Vec<(String, String)>,
+}
+
+/// Which logs go to validation and test (file names); the others train.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RealSplit {
+    pub validation: Vec<String>,
+    pub test: Vec<String>,
+}
+
+/// A log that cannot be trained on, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unusable {
+    pub log: PathBuf,
+    pub reason: String,
+}
+
+/// What building a real dataset did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RealDatasetSummary {
+    pub generation: GenerationSummary,
+    /// `(log, experiment, split)` of each flight.
+    pub flights: Vec<(String, String, Split)>,
+    /// Logs left out (with `skip_unusable`).
+    pub skipped: Vec<Unusable>,
+}
+
+/// The recorded logs (`*.csv`) of a folder, sorted; an empty folder is an error.
+pub fn recorded_logs(folder: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(folder)
+        .map_err(|e| Error::io(folder, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(Error::file(folder, "holds no recorded logs (*.csv)"));
+    }
+    Ok(files)
+}
+
+/// Why an imported log cannot be trained on, if it cannot: the wings must beat for at least
+/// [`MIN_FLAPPING_S`].
+pub fn unusable_reason(log: &FlightLog, sample_period_s: f32) -> Option<String> {
+    let flapping = flapping_rows(log).len();
+    let flapping_s = flapping as f32 * sample_period_s;
+    if flapping == 0 {
+        Some("no flapping rows: the wings never beat (expected a flight)".to_owned())
+    } else if flapping_s < MIN_FLAPPING_S {
+        Some(format!("{flapping_s:.1} s of flapping; at least {MIN_FLAPPING_S} s expected"))
+    } else {
+        None
+    }
+}
+
+/// The baseline's labels of an imported log. Logs without a CPG phase (other wing patterns)
+/// keep none: the free-running CPG the replay flies is not what the robot's wings did, so its
+/// phase, amplitude and pulses are dropped from the labels.
+pub fn label(onboard: &FlightLog, stack: &StackConfig) -> FlightLog {
+    let mut labels = replay_stack(onboard, stack, Start::Logged).expect("the stack config was validated");
+    if onboard.get(Column::CpgPhase).is_none() {
+        for column in [Column::CpgPhase, Column::CpgAmplitude, Column::PwmLeft, Column::PwmRight] {
+            labels.remove(column);
+        }
+    }
+    labels
+}
+
+fn sha256(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+/// Builds (or finishes) the real dataset of the logs in `folder` in `out`. An unusable log is
+/// an error naming it, unless `skip_unusable`, which leaves it out and lists it.
+pub fn build(
+    folder: &Path,
+    mapping_path: &Path,
+    stack: &StackConfig,
+    split: &RealSplit,
+    skip_unusable: bool,
+    out: &Path,
+) -> Result<RealDatasetSummary> {
+    let mapping = Mapping::load(mapping_path)?;
+    let logs = recorded_logs(folder)?;
+    let names: Vec<String> = logs.iter().map(|p| file_name(p)).collect();
+    for (flag, wanted) in [("--validation", &split.validation), ("--test", &split.test)] {
+        if let Some(unknown) = wanted.iter().find(|w| !names.contains(w)) {
+            return Err(Error::file(folder, format!("{flag} {unknown:?} is not one of its logs {names:?}")));
+        }
+    }
+    if let Some(both) = split.validation.iter().find(|v| split.test.contains(v)) {
+        return Err(Error::file(folder, format!("{both:?} is given both as --validation and as --test")));
+    }
+    let mapping_bytes = std::fs::read(mapping_path).map_err(|e| Error::io(mapping_path, e))?;
+    let dt = stack.sample_period_s();
+    let mut flights: Vec<(FlightEntry, FlightLog, FlightLog)> = Vec::new();
+    let mut skipped = Vec::new();
+    let mut hashes = Vec::new();
+    for (path, name) in logs.iter().zip(&names) {
+        let (onboard, report) = import(path, mapping_path, &mapping, stack, None)?;
+        if let Some(reason) = unusable_reason(&onboard, dt) {
+            if !skip_unusable {
+                return Err(Error::file(path, format!("cannot be trained on: {reason}")));
+            }
+            skipped.push(Unusable { log: path.clone(), reason });
+            continue;
+        }
+        hashes.push((name.clone(), sha256(&std::fs::read(path).map_err(|e| Error::io(path, e))?)));
+        let labels = label(&onboard, stack);
+        let frequency_hz =
+            crate::wingbeat::period_rows(&labels).map_or(stack.cpg.frequency_hz, |p| 1.0 / (p as f32 * dt));
+        let index = flights.len();
+        let split = if split.test.contains(name) {
+            Split::Test
+        } else if split.validation.contains(name) {
+            Split::Validation
+        } else {
+            Split::Train
+        };
+        let entry = FlightEntry {
+            file: format!("flights/{index:04}.csv"),
+            group: Group::Real,
+            scenario: report.experiment,
+            split,
+            duration_s: (onboard.time_s().last().copied().unwrap_or(0.0) + f64::from(dt)) as f32,
+            frequency_hz: [frequency_hz; 2],
+            seed: 0,
+            recorded: Some(RecordedFlight { source: name.clone(), onboard: format!("onboard/{index:04}.csv") }),
+        };
+        flights.push((entry, labels, onboard));
+    }
+    if flights.is_empty() {
+        return Err(Error::file(folder, "holds no log that can be trained on (every one is listed above as unusable)"));
+    }
+    let manifest = Manifest {
+        generator: GENERATOR.to_owned(),
+        seed: 0,
+        config: None,
+        recorded: Some(RealSource {
+            folder: folder.to_path_buf(),
+            mapping: mapping_path.to_path_buf(),
+            mapping_sha256: sha256(&mapping_bytes),
+            logs: hashes,
+        }),
+        stack: *stack,
+        flights: flights.iter().map(|(entry, _, _)| entry.clone()).collect(),
+    };
+    let what = format!("other logs, mapping, stack or splits than {}", folder.display());
+    let generation = crate::dataset::write_dataset(&manifest, out, &what, &|_, _| {}, &|entry| {
+        let (_, labels, onboard) = flights.iter().find(|(e, _, _)| e.file == entry.file).expect("planned above");
+        labels.write(&out.join(&entry.file))?;
+        onboard.write(&out.join(&entry.recorded.as_ref().expect("real flights are recorded").onboard))
+    })?;
+    Ok(RealDatasetSummary {
+        generation,
+        flights: flights
+            .iter()
+            .map(|(e, _, _)| {
+                (e.recorded.as_ref().map(|r| r.source.clone()).unwrap_or_default(), e.scenario.clone(), e.split)
+            })
+            .collect(),
+        skipped,
+    })
+}

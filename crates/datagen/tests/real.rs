@@ -1,0 +1,112 @@
+//! The real dataset: recorded logs imported, labelled by the replayed baseline, split by log.
+
+mod common;
+
+use std::path::Path;
+
+use datagen::config;
+use datagen::dataset::{Group, Manifest, Split};
+use datagen::log::{Column, FlightLog};
+use datagen::real::{RealSplit, build, recorded_logs};
+use snn_infer::stack::StackConfig;
+
+fn stack() -> StackConfig {
+    config::load(&common::config("stack.toml"), &[]).unwrap()
+}
+
+fn rmse(a: &[f32], b: &[f32]) -> f64 {
+    let skip = 100;
+    let sum: f64 = a.iter().zip(b).skip(skip).map(|(x, y)| f64::from(x - y).powi(2)).sum();
+    (sum / (a.len() - skip) as f64).sqrt()
+}
+
+#[test]
+fn the_real_logs_become_a_dataset_split_by_log() {
+    let Some(folder) = common::airpulse_dir("the_real_logs_become_a_dataset_split_by_log") else { return };
+    let out = common::scratch("real-dataset").join("real");
+    let mapping = common::config("airpulse.toml");
+    let names: Vec<String> =
+        recorded_logs(&folder).unwrap().iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    assert_eq!(names.len(), 3);
+    let split = RealSplit { validation: vec![names[1].clone()], test: vec![names[0].clone()] };
+    let summary = build(&folder, &mapping, &stack(), &split, false, &out).unwrap();
+    assert_eq!(summary.generation.flights, 3);
+    assert!(summary.skipped.is_empty());
+
+    let manifest = Manifest::load(&out).unwrap();
+    assert!(manifest.config.is_none());
+    let source = manifest.recorded.as_ref().unwrap();
+    assert_eq!(source.logs.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>(), names);
+    let splits: Vec<Split> = manifest.flights.iter().map(|f| f.split).collect();
+    assert_eq!(splits, vec![Split::Test, Split::Validation, Split::Train]);
+    for entry in &manifest.flights {
+        assert_eq!(entry.group, Group::Real);
+        let recorded = entry.recorded.as_ref().unwrap();
+        let labels = FlightLog::read(&out.join(&entry.file)).unwrap();
+        let onboard = FlightLog::read(&out.join(&recorded.onboard)).unwrap();
+        assert_eq!(labels.len(), onboard.len());
+        // The labels are the replayed stack, which reproduces the onboard filter.
+        for column in [Column::Roll, Column::Pitch] {
+            let e = rmse(labels.get(column).unwrap(), onboard.get(column).unwrap());
+            assert!(e < 1.0, "{}: {} RMSE {e:.3}° against onboard", recorded.source, column.name());
+        }
+        assert_eq!(labels.get(Column::GyroY), onboard.get(Column::GyroY));
+        // Every log, with or without a CPG phase, has a wingbeat the slow yaw rate can use.
+        let period = datagen::wingbeat::period_rows(&labels).unwrap();
+        assert!((20..=40).contains(&period), "{}: wingbeat of {period} rows", recorded.source);
+        let (frequency, expected) = (entry.frequency_hz[0], 1.0 / (period as f32 * 0.01));
+        assert!((frequency - expected).abs() < 1e-4);
+        if recorded.source.contains("strokvel") {
+            assert_eq!(entry.scenario, "stroke_velocity");
+            // No offset CPG: the replay's free-running CPG is not kept as a label.
+            assert!(labels.get(Column::CpgPhase).is_none() && labels.get(Column::PwmLeft).is_none());
+        } else {
+            assert!(labels.get(Column::CpgPhase).is_some());
+        }
+    }
+
+    // Same inputs: nothing to redo. Other splits: refused, not overwritten.
+    let again = build(&folder, &mapping, &stack(), &split, false, &out).unwrap();
+    assert_eq!(again.generation.reused, 3);
+    let error = build(&folder, &mapping, &stack(), &RealSplit::default(), false, &out).unwrap_err().to_string();
+    assert!(error.contains("holds a dataset made from other logs, mapping, stack or splits"), "{error}");
+}
+
+/// A recorded log cut to its first `lines` lines.
+fn truncated(from: &Path, to: &Path, lines: usize) {
+    let text = std::fs::read_to_string(from).unwrap();
+    let cut: Vec<&str> = text.lines().take(lines).collect();
+    std::fs::write(to, cut.join("\n") + "\n").unwrap();
+}
+
+#[test]
+fn unusable_logs_are_refused_or_listed() {
+    let Some(folder) = common::airpulse_dir("unusable_logs_are_refused_or_listed") else { return };
+    let scratch = common::scratch("real-unusable");
+    let logs = scratch.join("logs");
+    std::fs::create_dir_all(&logs).unwrap();
+    let mapping = common::config("airpulse.toml");
+    let stack = stack();
+
+    let empty = build(&logs, &mapping, &stack, &RealSplit::default(), false, &scratch.join("a")).unwrap_err();
+    assert!(empty.to_string().contains("holds no recorded logs (*.csv)"), "{empty}");
+
+    let recorded = recorded_logs(&folder).unwrap();
+    let good = recorded.iter().find(|p| p.to_string_lossy().contains("strokvel")).unwrap();
+    std::fs::copy(good, logs.join("good.csv")).unwrap();
+    // The first 2 s of a log: the wings are still parked or just starting.
+    truncated(good, &logs.join("short.csv"), 200);
+    let error = build(&logs, &mapping, &stack, &RealSplit::default(), false, &scratch.join("b")).unwrap_err();
+    let message = error.to_string();
+    assert!(message.contains("short.csv") && message.contains("cannot be trained on"), "{message}");
+    assert!(!scratch.join("b").join("manifest.toml").exists());
+
+    let summary = build(&logs, &mapping, &stack, &RealSplit::default(), true, &scratch.join("c")).unwrap();
+    assert_eq!(summary.generation.flights, 1);
+    assert_eq!(summary.skipped.len(), 1);
+    assert!(summary.skipped[0].log.ends_with("short.csv"));
+
+    let unknown = RealSplit { validation: Vec::new(), test: vec!["nope.csv".to_owned()] };
+    let error = build(&logs, &mapping, &stack, &unknown, true, &scratch.join("d")).unwrap_err().to_string();
+    assert!(error.contains("--test \"nope.csv\" is not one of its logs"), "{error}");
+}
