@@ -5,7 +5,9 @@
 //! at which every mapped signal has a value; other timestamps are dropped and the next row
 //! records how many 10 ms samples are missing before it (`gap_steps`). Then the logger's
 //! gyro wrap is undone ([`crate::unwrap`]), the yaw-rate target derived, and, for offset-CPG
-//! experiments, the CPG phase recovered from the pulses ([`crate::cpg_fit`]).
+//! experiments, the CPG phase recovered from the pulses ([`crate::cpg_fit`]). Last, every
+//! mapped onboard column is checked against the replayed stack ([`crate::validation`]),
+//! which also chooses between experiments that could fit the log.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -15,9 +17,10 @@ use snn_infer::stack::StackConfig;
 use crate::cpg_fit::{CpgFit, fit_cpg};
 use crate::error::{Error, Result};
 use crate::log::{Column, FlightLog, csv_error};
-use crate::mapping::{CpgKind, Mapping, RecordedFormat, ResolvedSignal};
+use crate::mapping::{CpgKind, Experiment, Mapping, PidChannel, PidGains, RecordedFormat, ResolvedSignal};
 use crate::units::Unit;
 use crate::unwrap::{UnwrapReport, unwrap_gyro};
+use crate::validation::{Inputs, Recorded, Validation, is_checked, validate};
 
 /// What the import found and did.
 #[derive(Debug, Clone)]
@@ -35,6 +38,41 @@ pub struct ImportReport {
     pub missing_samples: u64,
     pub unwrap: Option<UnwrapReport>,
     pub cpg: Option<CpgFit>,
+    /// The gains of the PID this experiment runs, as replayed for the validation.
+    pub gains: Option<GainsUsed>,
+    /// Every mapped onboard column against the replayed stack.
+    pub validation: Validation,
+    /// When several experiments' `when_nonzero` columns were non-zero: how each of the
+    /// others fared (the chosen one is `validation`).
+    pub rejected: Vec<(String, Validation)>,
+}
+
+/// Gains of one PID and where they came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GainsUsed {
+    pub pid: PidChannel,
+    pub gains: PidGains,
+    pub source: GainSource,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GainSource {
+    /// The stack config's PID.
+    Stack,
+    /// The experiment's `gains` in the mapping.
+    Mapping,
+    /// The file name, by the mapping's `file_name` pattern.
+    FileName,
+}
+
+/// How to import.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ImportOptions<'a> {
+    /// Use this experiment of the mapping instead of choosing one.
+    pub experiment: Option<&'a str>,
+    /// Return the log even when mapped columns disagree with the replay (they are listed
+    /// in the report's validation).
+    pub accept_mismatch: bool,
 }
 
 /// One timestamped value of a recorded signal, with its CSV line.
@@ -46,7 +84,9 @@ struct Sample {
 }
 
 /// Imports `recorded` through `mapping` (read from `mapping_path`), running `stack` to undo
-/// the gyro wrap and to recover the CPG phase. `experiment` overrides the automatic choice.
+/// the gyro wrap, to recover the CPG phase and to validate the mapped columns.
+/// `experiment` overrides the automatic choice; a column that disagrees with the replay
+/// is an error ([`import_with`] can accept it).
 pub fn import(
     recorded: &Path,
     mapping_path: &Path,
@@ -54,26 +94,139 @@ pub fn import(
     stack: &StackConfig,
     experiment: Option<&str>,
 ) -> Result<(FlightLog, ImportReport)> {
+    import_with(recorded, mapping_path, mapping, stack, ImportOptions { experiment, accept_mismatch: false })
+}
+
+/// [`import`] with options. Candidates are the experiments whose `when_nonzero` column
+/// holds a non-zero value (or the one named); the log is imported under each, and kept
+/// under the one whose mapped columns all agree with the replay. None or several fitting
+/// is an error listing them.
+pub fn import_with(
+    recorded: &Path,
+    mapping_path: &Path,
+    mapping: &Mapping,
+    stack: &StackConfig,
+    options: ImportOptions,
+) -> Result<(FlightLog, ImportReport)> {
     let RecordedFormat::PairedTimestamps = mapping.format;
     let bytes = std::fs::read(recorded).map_err(|e| Error::io(recorded, e))?;
     if bytes.iter().all(u8::is_ascii_whitespace) {
         return Err(Error::file(recorded, "empty file: expected a CSV header of NAME_x,NAME_y column pairs"));
     }
-    let detection_columns: Vec<&str> = mapping.experiments.iter().map(|e| e.when_nonzero.as_str()).collect();
-    let base = mapping.resolve(mapping_path, None)?;
-    let mut wanted: Vec<&str> = base.iter().map(|s| s.column.as_str()).collect();
+    let mut wanted: Vec<&str> = mapping.signals.values().map(|s| s.column.as_str()).collect();
     for experiment in &mapping.experiments {
         wanted.extend(experiment.signals.values().map(|s| s.column.as_str()));
+        wanted.push(&experiment.when_nonzero);
     }
-    wanted.extend(detection_columns.iter().copied());
     let recorded_signals = read_paired(recorded, &bytes, mapping.skip_rows, &wanted)?;
 
-    let experiment = match experiment {
-        Some(name) => Some(mapping.experiment(mapping_path, name)?),
-        None => mapping.experiments.iter().find(|e| {
-            recorded_signals.signals.get(&e.when_nonzero).is_some_and(|samples| samples.iter().any(|s| s.value != 0.0))
-        }),
+    let candidates: Vec<Option<&Experiment>> = match options.experiment {
+        Some(name) => vec![Some(mapping.experiment(mapping_path, name)?)],
+        None => {
+            let nonzero: Vec<Option<&Experiment>> = mapping
+                .experiments
+                .iter()
+                .filter(|e| {
+                    recorded_signals
+                        .signals
+                        .get(&e.when_nonzero)
+                        .is_some_and(|samples| samples.iter().any(|s| s.value != 0.0))
+                })
+                .map(Some)
+                .collect();
+            if nonzero.is_empty() { vec![None] } else { nonzero }
+        }
     };
+    let mut imported = Vec::with_capacity(candidates.len());
+    for experiment in candidates {
+        imported.push(import_as(recorded, mapping_path, mapping, stack, experiment, &recorded_signals)?);
+    }
+    if let [(_, report)] = imported.as_slice() {
+        if report.validation.fits() || options.accept_mismatch {
+            return Ok(imported.pop().expect("one"));
+        }
+        let summary = report.validation.summary();
+        return Err(Error::file(
+            recorded,
+            format!("{} experiment: {summary}; --accept-mismatch imports it anyway", report.experiment),
+        ));
+    }
+    let fitting: Vec<usize> = (0..imported.len()).filter(|&i| imported[i].1.validation.fits()).collect();
+    let listing = |i: usize| format!("{}: {}", imported[i].1.experiment, imported[i].1.validation.summary());
+    match fitting.as_slice() {
+        [chosen] => {
+            let chosen = *chosen;
+            let rejected: Vec<(String, Validation)> = imported
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != chosen)
+                .map(|(_, (_, r))| (r.experiment.clone(), r.validation.clone()))
+                .collect();
+            let (log, mut report) = imported.swap_remove(chosen);
+            report.rejected = rejected;
+            Ok((log, report))
+        }
+        [] => Err(Error::file(
+            recorded,
+            format!(
+                "no experiment of the mapping agrees with the replay ({}); name one with --experiment",
+                (0..imported.len()).map(listing).collect::<Vec<_>>().join(" | ")
+            ),
+        )),
+        several => Err(Error::file(
+            recorded,
+            format!(
+                "several experiments of the mapping agree with the replay ({}); name one with --experiment",
+                several.iter().map(|&i| listing(i)).collect::<Vec<_>>().join(" | ")
+            ),
+        )),
+    }
+}
+
+/// The gains `experiment`'s PID runs with: the experiment's own, else the file name's,
+/// else the stack's. The mapping and the file name disagreeing is an error.
+fn gains_for(
+    recorded: &Path,
+    mapping_path: &Path,
+    stack: &StackConfig,
+    experiment: &Experiment,
+    file_gains: Option<PidGains>,
+) -> Result<Option<GainsUsed>> {
+    let Some(pid) = experiment.pid() else { return Ok(None) };
+    let (gains, source) = match (experiment.gains, file_gains) {
+        (Some(declared), Some(named)) if declared != named => {
+            return Err(Error::file(
+                recorded,
+                format!(
+                    "the file name gives {} kp {} ki {} kd {}, but key `experiments.{}.gains` of {} says kp {} ki {} kd {}",
+                    pid.name(),
+                    named.kp,
+                    named.ki,
+                    named.kd,
+                    experiment.name,
+                    mapping_path.display(),
+                    declared.kp,
+                    declared.ki,
+                    declared.kd
+                ),
+            ));
+        }
+        (Some(declared), _) => (declared, GainSource::Mapping),
+        (None, Some(named)) => (named, GainSource::FileName),
+        (None, None) => (pid.gains(stack), GainSource::Stack),
+    };
+    Ok(Some(GainsUsed { pid, gains, source }))
+}
+
+/// The import under one experiment (or the base mapping alone), validated.
+fn import_as(
+    recorded: &Path,
+    mapping_path: &Path,
+    mapping: &Mapping,
+    stack: &StackConfig,
+    experiment: Option<&Experiment>,
+    recorded_signals: &RecordedSignals,
+) -> Result<(FlightLog, ImportReport)> {
     let resolved = mapping.resolve(mapping_path, experiment)?;
     let mut signals: HashMap<&str, &[Sample]> = HashMap::new();
     for signal in &resolved {
@@ -91,17 +244,8 @@ pub fn import(
     // The IMU's timestamps are the timeline.
     let timeline_signal = &resolved.iter().find(|r| r.target == Column::GyroX).expect("gyro_x is required").column;
     let timeline = signals[timeline_signal.as_str()];
-    let lookups: Vec<(&ResolvedSignal, HashMap<u64, f64>)> = resolved
-        .iter()
-        .map(|r| {
-            let samples = signals[r.column.as_str()];
-            let mut by_time = HashMap::with_capacity(samples.len());
-            for s in samples {
-                by_time.entry(s.timestamp.to_bits()).or_insert(s.value);
-            }
-            (r, by_time)
-        })
-        .collect();
+    let lookups: Vec<(&ResolvedSignal, HashMap<u64, f64>)> =
+        resolved.iter().map(|r| (r, by_time(signals[r.column.as_str()]))).collect();
     let timestamp_to_s = mapping.timestamp_unit.factor_to(Unit::Second).ok_or_else(|| {
         Error::key(mapping_path, "timestamp_unit", "expected a unit of time: \"s\", \"ms\" or \"us\"")
     })?;
@@ -117,6 +261,9 @@ pub fn import(
         missing_samples: 0,
         unwrap: None,
         cpg: None,
+        gains: None,
+        validation: Validation::default(),
+        rejected: Vec::new(),
     };
     let mut timestamps: Vec<f64> = Vec::with_capacity(timeline.len());
     let mut values: Vec<Vec<f32>> = vec![Vec::with_capacity(timeline.len()); resolved.len()];
@@ -178,7 +325,59 @@ pub fn import(
     if experiment.is_some_and(|e| e.cpg == CpgKind::Offset) {
         report.cpg = fit_cpg(&mut log, stack);
     }
+    let file_gains = mapping.file_name_gains(mapping_path, recorded)?;
+    report.gains = match experiment {
+        Some(e) => gains_for(recorded, mapping_path, stack, e, file_gains)?,
+        None => None,
+    };
+    let replay_stack = report.gains.map_or(*stack, |g| g.pid.with_gains(stack, g.gains));
+    let mapped: Vec<(Column, String)> = resolved.iter().map(|r| (r.target, r.column.clone())).collect();
+    let sources = validation_sources(mapping, mapping_path, recorded_signals, &timestamps)?;
+    let inputs = Inputs {
+        log: &log,
+        mapped: &mapped,
+        sources: &sources,
+        expected: &mapping.expected_rmse,
+        cpg: report.cpg.as_ref(),
+    };
+    report.validation = validate(&inputs, &replay_stack);
     Ok((log, report))
+}
+
+/// A signal's values by timestamp (the first of repeated timestamps).
+fn by_time(samples: &[Sample]) -> HashMap<u64, f64> {
+    let mut by_time = HashMap::with_capacity(samples.len());
+    for s in samples {
+        by_time.entry(s.timestamp.to_bits()).or_insert(s.value);
+    }
+    by_time
+}
+
+/// Every recorded column the mapping maps (in any experiment) to a column the validation
+/// checks, on the rows at `timestamps`: the candidates for what a mismatched column agrees
+/// with instead.
+fn validation_sources(
+    mapping: &Mapping,
+    mapping_path: &Path,
+    recorded_signals: &RecordedSignals,
+    timestamps: &[f64],
+) -> Result<Vec<Recorded>> {
+    let mut sources: Vec<Recorded> = Vec::new();
+    for experiment in std::iter::once(None).chain(mapping.experiments.iter().map(Some)) {
+        for signal in mapping.resolve(mapping_path, experiment)? {
+            if !is_checked(signal.target) || sources.iter().any(|s| s.column == signal.column) {
+                continue;
+            }
+            let Some(samples) = recorded_signals.signals.get(&signal.column) else { continue };
+            let by_time = by_time(samples);
+            let values = timestamps
+                .iter()
+                .map(|t| by_time.get(&t.to_bits()).map_or(f32::NAN, |v| (v * signal.factor) as f32))
+                .collect();
+            sources.push(Recorded { column: signal.column, target: signal.target, values });
+        }
+    }
+    Ok(sources)
 }
 
 /// Reads the wanted signals of a paired-timestamp CSV. Empty cells mean "not sent in this

@@ -20,5 +20,6 @@ pub mod scenario;
 pub mod simulator;
 pub mod units;
 pub mod unwrap;
+pub mod validation;
 
 pub use error::{Error, Result};

@@ -6,10 +6,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use datagen::calibration::{self, Statistics, pooled, statistics};
 use datagen::dataset::{self, DatasetConfig};
-use datagen::import::{ImportReport, import};
+use datagen::import::{GainSource, ImportOptions, ImportReport, import, import_with};
 use datagen::log::FlightLog;
 use datagen::mapping::Mapping;
 use datagen::replay::{ChannelAgreement, ReplayReport, Start, WARMUP_ROWS, replay};
+use datagen::validation::{Validation, Verdict};
 use datagen::{Error, Result, config};
 use indicatif::{ProgressBar, ProgressStyle};
 use snn_infer::stack::StackConfig;
@@ -36,9 +37,13 @@ enum Command {
         /// Override a stack config value, e.g. `--set madgwick.beta=0.7`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
-        /// Experiment of the mapping to use (default: detected from the log).
+        /// Experiment of the mapping to use (default: chosen by agreement with the replay).
         #[arg(long)]
         experiment: Option<String>,
+        /// Write the log even when mapped columns disagree with the replayed stack (they
+        /// are printed as warnings).
+        #[arg(long)]
+        accept_mismatch: bool,
         /// Canonical log to write.
         #[arg(long)]
         out: PathBuf,
@@ -104,10 +109,11 @@ fn load_stack(path: &Path, overrides: &[String]) -> Result<StackConfig> {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Import { recorded, mapping: mapping_path, stack, overrides, experiment, out } => {
+        Command::Import { recorded, mapping: mapping_path, stack, overrides, experiment, accept_mismatch, out } => {
             let stack = load_stack(&stack, &overrides)?;
             let mapping = Mapping::load(&mapping_path)?;
-            let (log, report) = import(&recorded, &mapping_path, &mapping, &stack, experiment.as_deref())?;
+            let options = ImportOptions { experiment: experiment.as_deref(), accept_mismatch };
+            let (log, report) = import_with(&recorded, &mapping_path, &mapping, &stack, options)?;
             log.write(&out)?;
             print_import(&recorded, &out, &report);
         }
@@ -239,6 +245,52 @@ fn print_import(recorded: &Path, out: &Path, r: &ImportReport) {
             100.0 * c.within_one_step_fraction,
             c.pulse_rmse_us
         );
+    }
+    if let Some(g) = &r.gains {
+        let source = match g.source {
+            GainSource::Stack => "the stack config",
+            GainSource::Mapping => "the mapping's experiment",
+            GainSource::FileName => "the file name",
+        };
+        println!("  {} gains kp {} ki {} kd {} (from {source})", g.pid.name(), g.gains.kp, g.gains.ki, g.gains.kd);
+    }
+    for (experiment, validation) in &r.rejected {
+        println!("  not the {experiment} experiment: {}", validation.summary());
+    }
+    print_validation(&r.validation);
+}
+
+fn print_validation(validation: &Validation) {
+    println!("  validation against the stage replay (rows after the first {WARMUP_ROWS}, not right after a gap):");
+    println!(
+        "    {:<18} {:<14} {:>6} {:>9} {:>7} {:>9}  verdict",
+        "column", "recorded", "rows", "RMSE", "corr", "expected"
+    );
+    for c in &validation.checks {
+        let (rows, rmse, corr) = c.agreement.as_ref().map_or_else(
+            || ("—".to_owned(), "—".to_owned(), "—".to_owned()),
+            |a| {
+                (
+                    a.rows.to_string(),
+                    format!("{:.3}", a.rmse),
+                    a.correlation.map_or_else(|| "—".to_owned(), |r| format!("{r:.4}")),
+                )
+            },
+        );
+        let verdict = match &c.verdict {
+            Verdict::Agrees => format!("agrees ({})", c.against),
+            Verdict::Mismatch { .. } => "MISMATCH".to_owned(),
+            Verdict::NotChecked(why) => format!("not checked: {why}"),
+        };
+        println!(
+            "    {:<18} {:<14} {rows:>6} {rmse:>9} {corr:>7} {:>9}  {verdict}",
+            c.column.name(),
+            c.recorded,
+            format!("≤ {}", c.expected_rmse)
+        );
+    }
+    for c in validation.mismatches() {
+        println!("warning: {c}");
     }
 }
 

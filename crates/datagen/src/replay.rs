@@ -144,15 +144,8 @@ pub fn replay_stack(log: &FlightLog, stack: &StackConfig, start: Start) -> Resul
 }
 
 fn compare_with_onboard(log: &FlightLog, replayed: &FlightLog, stack: &StackConfig) -> ReplayReport {
-    let n = log.len();
-    let gaps = log.gap_steps();
-    let cpg_state = log.get(Column::CpgPhase).zip(log.get(Column::CpgAmplitude));
-    let compared: Vec<usize> = (WARMUP_ROWS..n).filter(|&k| gaps[k] == 0).collect();
-    // Pulses only mean something while flapping, and only with the CPG phase the robot had.
-    let flapping: Vec<usize> = match cpg_state {
-        Some((_, amplitude)) => compared.iter().copied().filter(|&k| amplitude[k] > 0.0).collect(),
-        None => Vec::new(),
-    };
+    let compared = compared_rows(log);
+    let flapping = flapping_rows(log, &compared);
     let mut report = ReplayReport::default();
     let chained_columns = [
         Column::Roll,
@@ -181,9 +174,25 @@ fn compare_with_onboard(log: &FlightLog, replayed: &FlightLog, stack: &StackConf
     report
 }
 
+/// The rows compared with the onboard values: after the first [`WARMUP_ROWS`], not right
+/// after a gap.
+pub(crate) fn compared_rows(log: &FlightLog) -> Vec<usize> {
+    let gaps = log.gap_steps();
+    (WARMUP_ROWS..log.len()).filter(|&k| gaps[k] == 0).collect()
+}
+
+/// The rows of `compared` where pulses mean something: while flapping, with the CPG phase
+/// the robot had (none without one).
+pub(crate) fn flapping_rows(log: &FlightLog, compared: &[usize]) -> Vec<usize> {
+    match log.get(Column::CpgPhase).zip(log.get(Column::CpgAmplitude)) {
+        Some((_, amplitude)) => compared.iter().copied().filter(|&k| amplitude[k] > 0.0).collect(),
+        None => Vec::new(),
+    }
+}
+
 /// Each block fed the logged values of its inputs, with the onboard timing (the control
 /// half works on the previous row's attitude and references).
-fn replay_stages(log: &FlightLog, stack: &StackConfig) -> FlightLog {
+pub(crate) fn replay_stages(log: &FlightLog, stack: &StackConfig) -> FlightLog {
     let n = log.len();
     let gaps = log.gap_steps();
     let mut stages = FlightLog::new(log.time_s().to_vec());

@@ -42,3 +42,4 @@ pub fn airpulse_dir(test: &str) -> Option<PathBuf> {
         }
     }
 }
+pub mod synthetic;
