@@ -89,3 +89,45 @@ fn stroke_velocity_log_replays_with_its_gains() {
     // Pulses are not the offset CPG's here: not compared.
     assert!(replay.chained(Column::PwmLeft).is_none());
 }
+
+#[test]
+fn real_logs_validate_with_the_gains_their_names_carry() {
+    use datagen::import::GainSource;
+    use datagen::mapping::{PidChannel, PidGains};
+    use datagen::validation::Verdict;
+
+    let pitch = PidChannel::Pitch;
+    for (file, experiment, pid, gains, compared) in [
+        ("A_offset_0.6_0.55_0.05_trial2.csv", "pitch_offset", pitch, [0.6, 0.55, 0.05], 6),
+        ("A_offset_0.15_0.0_0.0_trial5.csv", "yaw_offset", PidChannel::Yaw, [0.15, 0.0, 0.0], 4),
+        // Not the stack's pitch gains (ki 0.55, kd 0.05).
+        ("A_strokvel_0.6_0.7_0.07_trial2.csv", "stroke_velocity", pitch, [0.6, 0.7, 0.07], 4),
+    ] {
+        let Some((_, report, _)) = import_and_replay("real_logs_validate_with_the_gains_their_names_carry", file, &[])
+        else {
+            return;
+        };
+        assert_eq!(report.experiment, experiment);
+        let used = report.gains.unwrap();
+        let [kp, ki, kd] = gains;
+        assert_eq!((used.pid, used.gains, used.source), (pid, PidGains { kp, ki, kd }, GainSource::FileName));
+        assert!(report.validation.fits(), "{file}: {}", report.validation.summary());
+        assert_eq!(report.validation.agreeing(), compared, "{file}: {:?}", report.validation);
+        for check in &report.validation.checks {
+            if let Some(a) = &check.agreement {
+                assert!(a.rows > 400 && a.correlation.unwrap() > 0.97, "{file}: {check}");
+            }
+        }
+        if experiment == "stroke_velocity" {
+            // `Pitch_offset` is non-zero too, but no offset CPG reproduces the pulses.
+            let (rejected, validation) = &report.rejected[0];
+            assert_eq!(rejected, "pitch_offset");
+            let mismatched: Vec<Column> = validation.mismatches().map(|c| c.column).collect();
+            assert_eq!(mismatched, [Column::PwmLeft, Column::PwmRight]);
+            let pulses = report.validation.checks.iter().find(|c| c.column == Column::PwmLeft).unwrap();
+            assert!(matches!(pulses.verdict, Verdict::NotChecked(_)));
+        } else {
+            assert!(report.rejected.is_empty());
+        }
+    }
+}

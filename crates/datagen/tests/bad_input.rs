@@ -156,6 +156,13 @@ fn recorded_log_and_mapping_errors() {
         ("column = \"ay\", sign = -1", "column = \"ay\", sign = -2", "key `signals.acc_x_g.sign`: expected 1 or -1"),
         ("column = \"az\", unit = \"g\"", "column = \"az\", unit = \"deg\"", "key `signals.acc_z_g.unit`"),
         ("skip_rows = 1", "skip_rows = 1\nspeed = 3", "bad_key.toml:"),
+        ("offset_deg = 1.0", "offset_deg = 0.0", "key `expected_rmse.offset_deg`: must be finite and > 0"),
+        ("_{kd}_trial", "_trial", "key `file_name`: expected one `{kd}` field"),
+        (
+            "name = \"yaw_offset\"\n",
+            "name = \"yaw_offset\"\ngains = { kp = -1, ki = 0, kd = 0 }\n",
+            "key `experiments.yaw_offset.gains.kp`: must be finite and ≥ 0",
+        ),
     ] {
         let broken = write(&dir, "bad_key.toml", base.replacen(from, to, 1).as_bytes());
         let e = import(&log, &broken).stderr;
