@@ -74,21 +74,23 @@ impl fmt::Display for Check {
     /// One line: the column, its agreement and, for a mismatch, what it agrees with instead.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "column `{}` ({})", self.recorded, self.column.name())?;
-        let against = &self.against;
+        let unit = if self.column.name().ends_with("_us") { " µs" } else { "°" };
         match (&self.verdict, &self.agreement) {
             (Verdict::NotChecked(why), _) => write!(f, ": not checked ({why})"),
             (verdict, Some(a)) => {
                 let relation = if *verdict == Verdict::Agrees { "within" } else { "beyond" };
                 write!(
                     f,
-                    ": RMSE {:.3} against the {against} ({relation} the expected {}), {}",
+                    ": RMSE {:.3}{unit} {relation} the expected {}{unit} ({}, {})",
                     a.rmse,
                     self.expected_rmse,
+                    self.against,
                     correlation(a)
                 )?;
                 match verdict {
                     Verdict::Mismatch { instead: Some(m) } => {
-                        write!(f, "; instead {} (RMSE {:.3}, {})", m.what, m.agreement.rmse, correlation(&m.agreement))
+                        let a = &m.agreement;
+                        write!(f, "; instead {} (RMSE {:.3}{unit}, {})", m.what, a.rmse, correlation(a))
                     }
                     Verdict::Mismatch { instead: None } => write!(f, "; nothing the mapping knows agrees with it"),
                     _ => Ok(()),
@@ -261,8 +263,8 @@ fn output_check(
         None => Verdict::NotChecked("no rows to compare".to_owned()),
         Some(a) if a.rmse <= expected => Verdict::Agrees,
         Some(_) => {
-            // The replayed quantity may be in another recorded column, or the recorded
-            // column may hold another replayed quantity.
+            // The recorded column may hold another replayed quantity (said first: it is
+            // what the column holds), or the replayed one may be in another column.
             let other_recorded = inputs.alternatives(column).filter_map(|other| {
                 let agreement = agree(ours, &other.values, rows)?;
                 Some(Match { what: format!("the replayed {} agrees with {}", column.name(), other.column), agreement })
@@ -272,7 +274,7 @@ fn output_check(
                     let agreement = agree(replayed.get(c)?, logged, rows)?;
                     Some(Match { what: format!("{recorded} agrees with the replayed {}", c.name()), agreement })
                 });
-            Verdict::Mismatch { instead: best(other_recorded.chain(other_replayed), expected) }
+            Verdict::Mismatch { instead: best(other_replayed, expected).or_else(|| best(other_recorded, expected)) }
         }
     };
     Some(Check {
@@ -339,7 +341,7 @@ fn pid_checks(
     };
     let pid = channel.name();
     let against_offset = |r: usize| format!("{pid} fed {} and the logged {}", references[r].0, measured.name());
-    let against_reference = |o: usize| format!("{pid} fed it, vs {}", offsets[o].0);
+    let against_reference = |o: usize| format!("{pid}'s offset from it vs {}", offsets[o].0);
     let Some(mapped) = agree(&computed_from(references[0].1), offsets[0].1, rows) else {
         return not_checked("no rows to compare".to_owned());
     };

@@ -109,6 +109,7 @@ fn swapped_rls_columns_are_named_with_what_they_agree_with() {
     assert!(e.starts_with(&format!("{}: pitch_offset experiment: ", path.display())), "{e}");
     assert!(e.contains("column `LRS_pitch` (pitch_rls_deg): RMSE"), "{e}");
     assert!(e.contains("instead LRS_pitch agrees with the replayed roll_rls_deg"), "{e}");
+    assert!(e.contains("instead LRS_roll agrees with the replayed pitch_rls_deg"), "{e}");
     assert!(e.contains("column `LRS_roll` (roll_rls_deg): RMSE"), "{e}");
     assert!(e.ends_with("--accept-mismatch imports it anyway"), "{e}");
     assert_eq!(e.lines().count(), 1);
