@@ -205,33 +205,33 @@ pub fn validate(inputs: &Inputs, stack: &StackConfig) -> Validation {
         checks.extend(pid_checks(inputs, stack, channel, &rows, &checks));
     }
     let offsets_trusted = checks.iter().all(|c| kind(c.column) != Some(Kind::Offset) || c.verdict == Verdict::Agrees);
+    // The pulses replayed with the servo centers and trims the CPG fit found.
+    let pulses = inputs.cpg.filter(|_| offsets_trusted).map(|fit| {
+        let mut fitted = *stack;
+        (fitted.servos.left.center_us, fitted.servos.left.trim_deg) = (fit.center_us[0], fit.trim_deg[0]);
+        (fitted.servos.right.center_us, fitted.servos.right.trim_deg) = (fit.center_us[1], fit.trim_deg[1]);
+        replay_stages(log, &fitted)
+    });
+    let flapping = flapping_rows(log, &rows);
     for column in [Column::PwmLeft, Column::PwmRight] {
         let Some(recorded) = inputs.recorded(column) else { continue };
-        let not_checked = |why: &str| Check {
+        let why = match (&pulses, inputs.cpg) {
+            (Some(pulses), _) => {
+                let against = "offset CPG fitted to the pulses, fed the logged offsets";
+                checks.extend(output_check(inputs, column, pulses, &flapping, against, inputs.expected.pulse_us));
+                continue;
+            }
+            (None, None) => "no offset CPG in this experiment: nothing replays the pulses",
+            (None, Some(_)) => "an offset column it is fed does not agree",
+        };
+        checks.push(Check {
             column,
             recorded: recorded.to_owned(),
             against: String::new(),
             agreement: None,
             expected_rmse: inputs.expected.pulse_us,
             verdict: Verdict::NotChecked(why.to_owned()),
-        };
-        let Some(fit) = inputs.cpg else {
-            checks.push(not_checked("no offset CPG in this experiment: nothing replays the pulses"));
-            continue;
-        };
-        if !offsets_trusted {
-            checks.push(not_checked("an offset column it is fed disagrees"));
-            continue;
-        }
-        let mut fitted = *stack;
-        fitted.servos.left.center_us = fit.center_us[0];
-        fitted.servos.left.trim_deg = fit.trim_deg[0];
-        fitted.servos.right.center_us = fit.center_us[1];
-        fitted.servos.right.trim_deg = fit.trim_deg[1];
-        let pulses = replay_stages(log, &fitted);
-        let flapping = flapping_rows(log, &rows);
-        let against = "offset CPG fitted to the pulses, fed the logged offsets";
-        checks.extend(output_check(inputs, column, &pulses, &flapping, against, inputs.expected.pulse_us));
+        });
     }
     Validation { checks }
 }
