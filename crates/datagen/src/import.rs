@@ -55,6 +55,7 @@ pub struct GainsUsed {
     pub source: GainSource,
 }
 
+/// Where a flight's PID gains came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GainSource {
     /// The stack config's PID.

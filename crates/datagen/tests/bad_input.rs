@@ -198,3 +198,33 @@ fn stack_config_errors_name_the_key() {
     assert!(e.contains("key `madgwick.beta`: must be finite and ≥ 0"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn logs_that_contradict_the_replay_are_refused() {
+    use common::synthetic::{Tracking, fly, set_column, swap_columns, write_recorded};
+
+    let dir = common::scratch("bad-contradicting");
+    let out = dir.join("canonical.csv");
+    let out_arg = out.to_string_lossy().into_owned();
+    let stack: snn_infer::stack::StackConfig = datagen::config::load(&common::config("stack.toml"), &[]).unwrap();
+    let csv = write_recorded(&stack, &fly(&stack, Tracking::Pitch));
+    let name = "A_offset_0.6_0.55_0.05_trial1.csv";
+    for (edit, expect) in [
+        (swap_columns(&csv, "LRS_pitch", "LRS_roll"), "column `LRS_pitch` (pitch_rls_deg): RMSE"),
+        (swap_columns(&csv, "Target_pitch", "Target_roll"), "computes from Target_roll agrees with Pitch_offset"),
+        (set_column(&csv, "Pitch_p", |_| 2.0), "several experiments of the mapping agree with the replay"),
+    ] {
+        let log = write(&dir, name, edit.as_bytes());
+        let e = fails(&["import", &log, "--out", &out_arg], &out).stderr;
+        assert!(e.starts_with(&format!("error: {log}: ")) && e.contains(expect), "{e}");
+    }
+    let unnamed = write(&dir, "flight.csv", csv.as_bytes());
+    let e = fails(&["import", &unnamed, "--out", &out_arg], &out).stderr;
+    assert!(
+        e.contains(
+            "flight.csv: file name does not match the pattern \"A_{experiment}_{kp}_{ki}_{kd}_trial{trial}.csv\""
+        ),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
