@@ -21,6 +21,7 @@ pub mod scenario;
 pub mod simulator;
 pub mod units;
 pub mod unwrap;
+pub mod validation;
 pub mod wingbeat;
 
 pub use error::{Error, Result};

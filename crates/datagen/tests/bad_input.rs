@@ -156,6 +156,13 @@ fn recorded_log_and_mapping_errors() {
         ("column = \"ay\", sign = -1", "column = \"ay\", sign = -2", "key `signals.acc_x_g.sign`: expected 1 or -1"),
         ("column = \"az\", unit = \"g\"", "column = \"az\", unit = \"deg\"", "key `signals.acc_z_g.unit`"),
         ("skip_rows = 1", "skip_rows = 1\nspeed = 3", "bad_key.toml:"),
+        ("offset_deg = 1.0", "offset_deg = 0.0", "key `expected_rmse.offset_deg`: must be finite and > 0"),
+        ("_{kd}_trial", "_trial", "key `file_name`: expected one `{kd}` field"),
+        (
+            "name = \"yaw_offset\"\n",
+            "name = \"yaw_offset\"\ngains = { kp = -1, ki = 0, kd = 0 }\n",
+            "key `experiments.yaw_offset.gains.kp`: must be finite and ≥ 0",
+        ),
     ] {
         let broken = write(&dir, "bad_key.toml", base.replacen(from, to, 1).as_bytes());
         let e = import(&log, &broken).stderr;
@@ -189,5 +196,35 @@ fn stack_config_errors_name_the_key() {
     assert!(e.contains("key `sample_rate_hz.x`: `sample_rate_hz` is a value, not a table"), "{e}");
     let e = fails(&["replay", &log, "--stack", &stack, "--set", "madgwick.beta=-1", "--out", &out_arg], &out).stderr;
     assert!(e.contains("key `madgwick.beta`: must be finite and ≥ 0"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn logs_that_contradict_the_replay_are_refused() {
+    use common::synthetic::{Tracking, fly, set_column, swap_columns, write_recorded};
+
+    let dir = common::scratch("bad-contradicting");
+    let out = dir.join("canonical.csv");
+    let out_arg = out.to_string_lossy().into_owned();
+    let stack: snn_infer::stack::StackConfig = datagen::config::load(&common::config("stack.toml"), &[]).unwrap();
+    let csv = write_recorded(&stack, &fly(&stack, Tracking::Pitch));
+    let name = "A_offset_0.6_0.55_0.05_trial1.csv";
+    for (edit, expect) in [
+        (swap_columns(&csv, "LRS_pitch", "LRS_roll"), "column `LRS_pitch` (pitch_rls_deg): RMSE"),
+        (swap_columns(&csv, "Target_pitch", "Target_roll"), "computes from Target_roll agrees with Pitch_offset"),
+        (set_column(&csv, "Pitch_p", |_| 2.0), "several experiments of the mapping agree with the replay"),
+    ] {
+        let log = write(&dir, name, edit.as_bytes());
+        let e = fails(&["import", &log, "--out", &out_arg], &out).stderr;
+        assert!(e.starts_with(&format!("error: {log}: ")) && e.contains(expect), "{e}");
+    }
+    let unnamed = write(&dir, "flight.csv", csv.as_bytes());
+    let e = fails(&["import", &unnamed, "--out", &out_arg], &out).stderr;
+    assert!(
+        e.contains(
+            "flight.csv: file name does not match the pattern \"A_{experiment}_{kp}_{ki}_{kd}_trial{trial}.csv\""
+        ),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

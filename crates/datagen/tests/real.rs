@@ -93,18 +93,20 @@ fn unusable_logs_are_refused_or_listed() {
 
     let recorded = recorded_logs(&folder).unwrap();
     let good = recorded.iter().find(|p| p.to_string_lossy().contains("strokvel")).unwrap();
-    std::fs::copy(good, logs.join("good.csv")).unwrap();
+    let good_name = good.file_name().unwrap().to_string_lossy().into_owned();
+    std::fs::copy(good, logs.join(&good_name)).unwrap();
     // The first 2 s of a log: the wings are still parked or just starting.
-    truncated(good, &logs.join("short.csv"), 200);
+    let short_name = good_name.replace("trial2", "trial9");
+    truncated(good, &logs.join(&short_name), 200);
     let error = build(&logs, &mapping, &stack, &RealSplit::default(), false, &scratch.join("b")).unwrap_err();
     let message = error.to_string();
-    assert!(message.contains("short.csv") && message.contains("cannot be trained on"), "{message}");
+    assert!(message.contains(&short_name) && message.contains("cannot be trained on"), "{message}");
     assert!(!scratch.join("b").join("manifest.toml").exists());
 
     let summary = build(&logs, &mapping, &stack, &RealSplit::default(), true, &scratch.join("c")).unwrap();
     assert_eq!(summary.generation.flights, 1);
     assert_eq!(summary.skipped.len(), 1);
-    assert!(summary.skipped[0].log.ends_with("short.csv"));
+    assert!(summary.skipped[0].log.ends_with(&short_name));
 
     let unknown = RealSplit { validation: Vec::new(), test: vec!["nope.csv".to_owned()] };
     let error = build(&logs, &mapping, &stack, &unknown, true, &scratch.join("d")).unwrap_err().to_string();
