@@ -18,6 +18,7 @@ pub mod metrics;
 pub mod replay;
 pub mod scenario;
 pub mod simulator;
+pub mod spectral;
 pub mod units;
 pub mod unwrap;
 
