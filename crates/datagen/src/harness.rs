@@ -60,8 +60,10 @@ pub fn fly<E: Estimator, C: Controller>(
     let stack = setup.stack;
     let dt = stack.sample_period_s();
     let steps = (setup.duration_s / dt).round() as usize;
-    let mut sim = Simulator::new(setup.simulator, setup.variation, stack.mounting, dt, setup.resting_attitude_deg);
-    let mut imu = setup.imu.init(rng);
+    // This flight's robot and sensor, drawn around the configured ones.
+    let simulator = setup.simulator.randomised(rng);
+    let mut sim = Simulator::new(&simulator, setup.variation, stack.mounting, dt, setup.resting_attitude_deg);
+    let mut imu = setup.imu.randomised(rng).init(rng);
 
     // Firmware start-up: bias from stationary samples (bounded, in case it never settles).
     let mut bias = stack.gyro_bias.init();
