@@ -63,8 +63,9 @@ enum Command {
         /// Import mapping of the recorded logs.
         #[arg(long, default_value = "configs/airpulse.toml")]
         mapping: PathBuf,
-        /// Simulated flights per demonstration scenario.
-        #[arg(long, default_value_t = 4)]
+        /// Simulated flights per demonstration scenario (16: with 4 the tracking RMSEs move
+        /// by ±15% from one random stream to another).
+        #[arg(long, default_value_t = 16)]
         flights: usize,
         /// Logs (file names or stems) the simulator was calibrated on; the others are
         /// reported as held out (default: every log counts as a calibration log).

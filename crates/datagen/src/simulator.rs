@@ -139,6 +139,17 @@ pub struct RandomisationConfig {
     pub harmonic_amplitude: f32,
     /// Standard deviation of each harmonic phase, deg.
     pub harmonic_phase_deg: f32,
+    /// Servo delay, s: uniform range of the per-flight delay between the commanded strokes
+    /// and the wings (and so the body) following them, rounded to control periods.
+    pub servo_delay_s: [f32; 2],
+}
+
+impl RandomisationConfig {
+    /// This flight's servo delay in control periods.
+    pub fn servo_delay_steps(&self, control_period_s: f32, rng: &mut impl Rng) -> usize {
+        let [low, high] = self.servo_delay_s;
+        (rng.random_range(low..=high) / control_period_s).round() as usize
+    }
 }
 
 /// Everything the robot model is configured by.
@@ -212,6 +223,12 @@ impl SimulatorConfig {
         let r = &self.randomisation;
         require(non_negative(r.harmonic_amplitude), "randomisation.harmonic_amplitude", "finite and ≥ 0")?;
         require(non_negative(r.harmonic_phase_deg), "randomisation.harmonic_phase_deg", "finite and ≥ 0")?;
+        let [low, high] = r.servo_delay_s;
+        require(
+            non_negative(low) && low <= high && high <= 0.2,
+            "randomisation.servo_delay_s",
+            "[low, high] with 0 ≤ low ≤ high ≤ 0.2",
+        )?;
         let d = &self.disturbance;
         require(d.std_deg_s2.iter().all(|v| non_negative(*v)), "disturbance.std_deg_s2", "finite and ≥ 0")?;
         require(positive(d.correlation_time_s), "disturbance.correlation_time_s", "finite and > 0")
