@@ -239,3 +239,27 @@ fn the_harness_flies_the_onboard_cascade_step_for_step() {
         assert_eq!(at_limit > 0, pulses, "{at_limit} steps at a servo limit");
     }
 }
+
+#[test]
+fn simulated_imu_is_spiky_and_its_wingbeat_sits_on_the_fundamental() {
+    let config = DatasetConfig::load(&common::config("datagen-quick.toml")).unwrap();
+    let smooth = {
+        let mut c = config.clone();
+        c.dataset.imu.impulse_probability = 0.0;
+        c
+    };
+    let spectral = |config: &datagen::dataset::ResolvedConfig| {
+        let entry = &datagen::dataset::demonstration_flights(config, 1)[0];
+        let log = datagen::dataset::generate_flight(config, entry);
+        datagen::calibration::statistics(&log, 0.01).unwrap().spectral.unwrap()
+    };
+    let (spiky, smooth) = (spectral(&config), spectral(&smooth));
+    // Pitch rate: the fundamental carries most of the power (over 2/3; the real logs: 3/4).
+    let gyro_y = spiky.band_power[1];
+    assert!(gyro_y[0] > 2.0 * gyro_y[1..].iter().sum::<f64>(), "{gyro_y:?}");
+    // Accelerometer x and y: heavy-tailed with impulses, near-Gaussian without.
+    for axis in [3, 4] {
+        assert!(spiky.excess_kurtosis[axis] > 1.0, "axis {axis}: {}", spiky.excess_kurtosis[axis]);
+        assert!(smooth.excess_kurtosis[axis].abs() < 0.7, "axis {axis}: {}", smooth.excess_kurtosis[axis]);
+    }
+}
