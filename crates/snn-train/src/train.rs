@@ -346,8 +346,22 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         let train_set = c.data.load(&resolved.path, dataset, Split::Train)?;
         let validation_set = c.data.load(&resolved.path, dataset, Split::Validation)?;
         for (set, split) in [(&train_set, "training"), (&validation_set, "validation")] {
+            // One line per reason, naming every flight it leaves out.
+            let mut reasons: Vec<(String, Vec<&str>)> = Vec::new();
             for (flight, reason) in &set.skipped {
-                progress.note(&format!("{}: {split} flight {flight} not used: {reason}", dataset.name));
+                let reason = reason.to_string();
+                match reasons.iter_mut().find(|(r, _)| *r == reason) {
+                    Some((_, flights)) => flights.push(flight),
+                    None => reasons.push((reason, vec![flight])),
+                }
+            }
+            for (reason, flights) in reasons {
+                progress.note(&format!(
+                    "{}: {} {split} flight(s) not used, {reason}: {}",
+                    dataset.name,
+                    flights.len(),
+                    flights.join(", ")
+                ));
             }
         }
         check_windows(resolved, dataset, &train_set, "training")?;

@@ -3,6 +3,7 @@
 //! Madgwick).
 
 use datagen::log::{Column, FlightLog};
+use snn_infer::channel::Channel;
 use snn_infer::stack::StackConfig;
 
 use super::metrics::{Outputs, Scores, Segments, Signal};
@@ -69,7 +70,7 @@ pub fn real_log_table(
     stack: &StackConfig,
     segments: Segments,
 ) -> Result<Table> {
-    let signals: Vec<Signal> = Signal::ESTIMATION.into_iter().chain([Signal::PitchOffset, Signal::YawOffset]).collect();
+    let all: Vec<Signal> = Signal::ESTIMATION.into_iter().chain([Signal::PitchOffset, Signal::YawOffset]).collect();
     let mut rows = Vec::new();
     for (name, log, cascades) in logs {
         let mut scores = Vec::new();
@@ -77,13 +78,13 @@ pub fn real_log_table(
             scores.push(match deployed {
                 Some(deployed) => {
                     let mut s = Scores::default();
-                    s.score(&signals, &run_offline(deployed, log)?, log, stack, segments);
+                    s.score(&scored_signals(deployed)?, &run_offline(deployed, log)?, log, stack, segments);
                     Some(s)
                 }
                 None => None,
             });
         }
-        for &signal in &signals {
+        for &signal in &all {
             let cells: Vec<_> = scores.iter().map(|s| s.as_ref().and_then(|s| s.stat(signal))).collect();
             if cells.iter().any(Option::is_some) {
                 rows.push(TableRow::new(name, signal, cells.into_iter()));
@@ -99,4 +100,17 @@ pub fn real_log_table(
         columns: columns.to_vec(),
         rows,
     })
+}
+
+/// Estimation, and the offsets the cascade's controller drives.
+fn scored_signals(deployed: &Deployed) -> Result<Vec<Signal>> {
+    let artifact = deployed.artifact()?;
+    let drives = |channel: Channel| artifact.controller().is_some_and(|c| c.output_channels().contains(&channel));
+    let mut signals = Signal::ESTIMATION.to_vec();
+    for (signal, channel) in [(Signal::PitchOffset, Channel::OffsetPitch), (Signal::YawOffset, Channel::OffsetYaw)] {
+        if drives(channel) {
+            signals.push(signal);
+        }
+    }
+    Ok(signals)
 }
