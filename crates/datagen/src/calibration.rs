@@ -4,9 +4,12 @@
 //! accelerometer; the body-pitch undulation seen by the onboard Madgwick filter (median
 //! peak-to-peak per wingbeat, and its frequency, the spectral peak between 1.5 and 6 Hz);
 //! and the offset-to-attitude response (slope of 1 s averages of the slow pitch against the
-//! pitch offset, and of 0.5 s averages of the yaw rate 0.3 s later against the yaw offset).
+//! pitch offset, and of 0.5 s averages of the yaw rate 0.3 s later against the yaw offset);
+//! and the IMU's spectral statistics (`crate::spectral`) over the contiguous runs of
+//! flapping rows, with the undulation frequency as the wingbeat fundamental.
 
 use crate::log::{Column, FlightLog};
+use crate::spectral::{SpectralStatistics, contiguous_runs};
 
 /// One flight's (or a set of flights') statistics; `None` where the flight lacks the
 /// channels.
@@ -21,6 +24,8 @@ pub struct Statistics {
     /// Tracking RMSE: slow pitch against its reference, yaw against its reference, deg.
     pub pitch_tracking_rmse_deg: Option<f64>,
     pub yaw_tracking_rmse_deg: Option<f64>,
+    /// `None` without a contiguous run of flapping rows as long as one Welch segment.
+    pub spectral: Option<SpectralStatistics>,
     pub flapping_rows: usize,
 }
 
@@ -112,6 +117,14 @@ pub fn statistics(log: &FlightLog, sample_period_s: f64) -> Option<Statistics> {
     }
     let pitch_rows: Vec<f64> = rows.iter().map(|&k| f64::from(pitch[k])).collect();
     stats.undulation_frequency_hz = spectral_peak_hz(&pitch_rows, sample_period_s, 1.5, 6.0);
+    let imu: Vec<Vec<f64>> = Column::GYRO
+        .into_iter()
+        .chain(Column::ACC)
+        .map(|c| log.get(c).map(|v| v.iter().map(|x| f64::from(*x)).collect()))
+        .collect::<Option<_>>()?;
+    let channels: [&[f64]; 6] = [0, 1, 2, 3, 4, 5].map(|c| imu[c].as_slice());
+    let runs = contiguous_runs(&rows, &log.gap_steps());
+    stats.spectral = SpectralStatistics::new(&channels, &runs, sample_period_s, stats.undulation_frequency_hz);
     // One wingbeat per window: between CPG phase wraps when the log has the phase.
     let beats: Vec<Vec<f64>> = match log.get(Column::CpgPhase) {
         Some(phase) => {
@@ -184,13 +197,17 @@ pub fn pooled(all: &[Statistics]) -> Statistics {
         yaw_offset_gain_dps_per_deg: mean_of(&|s| s.yaw_offset_gain_dps_per_deg),
         pitch_tracking_rmse_deg: mean_of(&|s| s.pitch_tracking_rmse_deg),
         yaw_tracking_rmse_deg: mean_of(&|s| s.yaw_tracking_rmse_deg),
+        spectral: SpectralStatistics::pooled(&all.iter().filter_map(|s| s.spectral.as_ref()).collect::<Vec<_>>()),
         flapping_rows: all.iter().map(|s| s.flapping_rows).sum(),
     }
 }
 
-/// Names and values of the calibrated statistics, in table order.
-pub fn rows(stats: &Statistics) -> Vec<(&'static str, Option<f64>)> {
-    vec![
+/// Names and values of the calibrated statistics, in table order (the spectral ones after
+/// the others, absent where the flight has none).
+pub fn rows(stats: &Statistics) -> Vec<(String, Option<f64>)> {
+    let spectral = stats.spectral.clone().unwrap_or_default().rows();
+    let present = stats.spectral.is_some();
+    let mut rows: Vec<(String, Option<f64>)> = vec![
         ("gyro x std, deg/s", Some(stats.gyro_std_dps[0])),
         ("gyro y std, deg/s", Some(stats.gyro_std_dps[1])),
         ("gyro z std, deg/s", Some(stats.gyro_std_dps[2])),
@@ -202,6 +219,11 @@ pub fn rows(stats: &Statistics) -> Vec<(&'static str, Option<f64>)> {
         ("pitch per deg of pitch offset", stats.pitch_offset_gain),
         ("yaw rate per deg of yaw offset, deg/s", stats.yaw_offset_gain_dps_per_deg),
     ]
+    .into_iter()
+    .map(|(name, value)| (name.to_owned(), value))
+    .collect();
+    rows.extend(spectral.into_iter().map(|(name, value)| (name, present.then_some(value))));
+    rows
 }
 
 #[cfg(test)]

@@ -60,8 +60,12 @@ pub fn fly<E: Estimator, C: Controller>(
     let stack = setup.stack;
     let dt = stack.sample_period_s();
     let steps = (setup.duration_s / dt).round() as usize;
-    let mut sim = Simulator::new(setup.simulator, setup.variation, stack.mounting, dt, setup.resting_attitude_deg);
-    let mut imu = setup.imu.init(rng);
+    // This flight's robot and sensor, drawn around the configured ones.
+    let simulator = setup.simulator.randomised(rng);
+    let mut sim = Simulator::new(&simulator, setup.variation, stack.mounting, dt, setup.resting_attitude_deg);
+    let mut imu = setup.imu.randomised(rng).init(rng);
+    let servo_delay = simulator.randomisation.servo_delay_steps(dt, rng);
+    let mut servo: VecDeque<WingInput> = VecDeque::with_capacity(servo_delay + 1);
 
     // Firmware start-up: bias from stationary samples (bounded, in case it never settles).
     let mut bias = stack.gyro_bias.init();
@@ -141,7 +145,11 @@ pub fn fly<E: Estimator, C: Controller>(
         if let Some(kick) = pilot_step.kick_dps.filter(|_| sim.flying()) {
             sim.kick(kick);
         }
-        sim.advance(WingInput { strokes, phase_rad: wing.0, phase_rate_rad_s: wing.1, amplitude_deg: wing.2 }, rng);
+        // The wings follow the command `servo_delay` steps late (parked until then).
+        servo.push_back(WingInput { strokes, phase_rad: wing.0, phase_rate_rad_s: wing.1, amplitude_deg: wing.2 });
+        let parked = WingInput { strokes: None, phase_rad: 0.0, phase_rate_rad_s: 0.0, amplitude_deg: 0.0 };
+        let wings = if servo.len() > servo_delay { servo.pop_front().expect("non-empty") } else { parked };
+        sim.advance(wings, rng);
 
         let row = [
             sample.gyro_dps[0],

@@ -5,7 +5,10 @@
 //! wings beat; clipped to the sensor range. Accelerometer: specific force (gravity plus the
 //! flapping-induced acceleration) plus noise and vibration, clipped likewise. The vibration
 //! terms stand for what the real logs show beyond the phase-locked wingbeat harmonics (servo
-//! buzz, stroke-to-stroke variation) and are calibrated to them.
+//! buzz, stroke-to-stroke variation) and are calibrated to them; impulses (a sample now and
+//! then carrying a large Gaussian kick) make the flapping signals heavy-tailed, as the real
+//! ones are. Each flight scales its noise, vibration and impulse levels by one draw
+//! (`ImuConfig::randomised`).
 
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -28,6 +31,14 @@ pub struct ImuConfig {
     /// Broadband vibration while flapping at the nominal amplitude, per body axis.
     pub vibration_gyro_dps: [f32; 3],
     pub vibration_acc_g: [f32; 3],
+    /// Probability that a sample of one axis carries an impulse while flapping, per sample.
+    pub impulse_probability: f32,
+    /// Standard deviation of an impulse at the nominal amplitude, deg/s and g, per body axis.
+    pub impulse_gyro_dps: [f32; 3],
+    pub impulse_acc_g: [f32; 3],
+    /// Per-flight relative standard deviation of the noise, vibration and impulse levels
+    /// (one draw per flight scales them all), fraction.
+    pub flight_noise_variation: f32,
     /// Full-scale ranges.
     pub gyro_range_dps: f32,
     pub acc_range_g: f32,
@@ -44,11 +55,20 @@ impl ImuConfig {
             (non_negative(self.acc_noise_g), "acc_noise_g"),
             (self.vibration_gyro_dps.iter().all(|v| non_negative(*v)), "vibration_gyro_dps"),
             (self.vibration_acc_g.iter().all(|v| non_negative(*v)), "vibration_acc_g"),
+            (self.impulse_gyro_dps.iter().all(|v| non_negative(*v)), "impulse_gyro_dps"),
+            (self.impulse_acc_g.iter().all(|v| non_negative(*v)), "impulse_acc_g"),
+            (non_negative(self.flight_noise_variation), "flight_noise_variation"),
         ];
         for (ok, key) in checks {
             if !ok {
                 return Err(crate::simulator::InvalidValue { key: key.to_owned(), expected: "finite and ≥ 0" });
             }
+        }
+        if !(0.0..=1.0).contains(&self.impulse_probability) {
+            return Err(crate::simulator::InvalidValue {
+                key: "impulse_probability".to_owned(),
+                expected: "in [0, 1]",
+            });
         }
         for (value, key) in [(self.gyro_range_dps, "gyro_range_dps"), (self.acc_range_g, "acc_range_g")] {
             if !(value.is_finite() && value > 0.0) {
@@ -56,6 +76,22 @@ impl ImuConfig {
             }
         }
         Ok(())
+    }
+
+    /// This flight's sensor: noise, vibration and impulse levels scaled by one draw of
+    /// `1 + flight_noise_variation·N(0, 1)` (at least 0).
+    pub fn randomised(&self, rng: &mut impl Rng) -> ImuConfig {
+        let scale = (1.0 + self.flight_noise_variation * rng.sample::<f32, _>(StandardNormal)).max(0.0);
+        let scaled = |v: [f32; 3]| v.map(|x| x * scale);
+        ImuConfig {
+            gyro_noise_dps: self.gyro_noise_dps * scale,
+            acc_noise_g: self.acc_noise_g * scale,
+            vibration_gyro_dps: scaled(self.vibration_gyro_dps),
+            vibration_acc_g: scaled(self.vibration_acc_g),
+            impulse_gyro_dps: scaled(self.impulse_gyro_dps),
+            impulse_acc_g: scaled(self.impulse_acc_g),
+            ..*self
+        }
     }
 
     /// A sensor with its power-up bias drawn from `rng`.
@@ -82,18 +118,26 @@ pub struct Imu {
 impl Imu {
     /// Reads `motion`; `vibration_scale` is the stroke amplitude relative to nominal (0 while
     /// parked); the bias walks over `period_s` since the last reading.
-    pub fn read(&mut self, motion: &Motion, vibration_scale: f32, period_s: f32, rng: &mut impl Rng) -> ImuReading {
+    pub fn read<R: Rng>(&mut self, motion: &Motion, vibration_scale: f32, period_s: f32, rng: &mut R) -> ImuReading {
         let c = &self.config;
         let walk = c.gyro_bias_walk_dps_per_sqrt_s * period_s.sqrt();
-        let mut normal = || rng.sample::<f32, _>(StandardNormal);
         let mut gyro = [0.0; 3];
         let mut acc = [0.0; 3];
+        // An impulse on this sample and axis (only drawn while flapping).
+        let impulse = |std: f32, rng: &mut R| {
+            let hit = vibration_scale > 0.0 && std > 0.0 && rng.random::<f32>() < c.impulse_probability;
+            if hit { vibration_scale * std * rng.sample::<f32, _>(StandardNormal) } else { 0.0 }
+        };
         for axis in 0..3 {
+            let mut normal = || rng.sample::<f32, _>(StandardNormal);
             self.bias_dps[axis] += walk * normal();
             let noise = c.gyro_noise_dps * normal() + vibration_scale * c.vibration_gyro_dps[axis] * normal();
+            let noise = noise + impulse(c.impulse_gyro_dps[axis], rng);
             gyro[axis] =
                 (motion.rate_dps[axis] + self.bias_dps[axis] + noise).clamp(-c.gyro_range_dps, c.gyro_range_dps);
+            let mut normal = || rng.sample::<f32, _>(StandardNormal);
             let noise = c.acc_noise_g * normal() + vibration_scale * c.vibration_acc_g[axis] * normal();
+            let noise = noise + impulse(c.impulse_acc_g[axis], rng);
             acc[axis] = (motion.specific_force_g[axis] + noise).clamp(-c.acc_range_g, c.acc_range_g);
         }
         ImuReading { gyro_dps: gyro, acc_g: acc }
@@ -115,6 +159,44 @@ pub fn logger_storage_dps(rate_dps: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
+    use rand::rngs::StdRng;
+
+    fn flapping_gyro_x(config: &ImuConfig, seed: u64) -> Vec<f64> {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut imu = config.randomised(&mut rng).init(&mut rng);
+        let motion = Motion { attitude_deg: [0.0; 3], rate_dps: [0.0; 3], specific_force_g: [0.0, 0.0, 1.0] };
+        (0..50_000).map(|_| f64::from(imu.read(&motion, 1.0, 0.01, &mut rng).gyro_dps[0])).collect()
+    }
+
+    #[test]
+    fn impulses_make_the_flapping_imu_heavy_tailed_and_flights_differ() {
+        let gaussian = ImuConfig {
+            gyro_noise_dps: 0.0,
+            gyro_bias_dps: 0.0,
+            gyro_bias_walk_dps_per_sqrt_s: 0.0,
+            acc_noise_g: 0.0,
+            vibration_gyro_dps: [10.0; 3],
+            vibration_acc_g: [0.0; 3],
+            impulse_probability: 0.0,
+            impulse_gyro_dps: [0.0; 3],
+            impulse_acc_g: [0.0; 3],
+            flight_noise_variation: 0.0,
+            gyro_range_dps: 2000.0,
+            acc_range_g: 16.0,
+        };
+        let spiky = ImuConfig { impulse_probability: 0.01, impulse_gyro_dps: [50.0; 3], ..gaussian };
+        let (kurtosis, _) = crate::spectral::tails(&flapping_gyro_x(&gaussian, 1));
+        assert!(kurtosis.abs() < 0.1, "{kurtosis}");
+        // A 1% mixture of 5σ kicks: excess kurtosis 3p·r²/(1 + p·r)² with r = 25: 12.
+        let (kurtosis, outliers) = crate::spectral::tails(&flapping_gyro_x(&spiky, 1));
+        assert!((kurtosis - 12.0).abs() < 3.0 && outliers > 0.003, "{kurtosis} {outliers}");
+        // Per-flight noise levels: the same seed gives the same flight, another seed another level.
+        let varied = ImuConfig { flight_noise_variation: 0.3, ..gaussian };
+        assert_eq!(flapping_gyro_x(&varied, 2), flapping_gyro_x(&varied, 2));
+        let rms = |v: Vec<f64>| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+        assert!((rms(flapping_gyro_x(&varied, 2)) - rms(flapping_gyro_x(&varied, 3))).abs() > 0.1);
+    }
 
     #[test]
     fn logger_storage_wraps_and_quantises() {

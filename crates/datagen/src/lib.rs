@@ -19,6 +19,7 @@ pub mod real;
 pub mod replay;
 pub mod scenario;
 pub mod simulator;
+pub mod spectral;
 pub mod units;
 pub mod unwrap;
 pub mod validation;

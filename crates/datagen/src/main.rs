@@ -93,9 +93,14 @@ enum Command {
         /// Import mapping of the recorded logs.
         #[arg(long, default_value = "configs/airpulse.toml")]
         mapping: PathBuf,
-        /// Simulated flights per demonstration scenario.
-        #[arg(long, default_value_t = 4)]
+        /// Simulated flights per demonstration scenario (16: with 4 the tracking RMSEs move
+        /// by ±15% from one random stream to another).
+        #[arg(long, default_value_t = 16)]
         flights: usize,
+        /// Logs (file names or stems) the simulator was calibrated on; the others are
+        /// reported as held out (default: every log counts as a calibration log).
+        #[arg(long = "calibrate-on", value_name = "LOG", num_args = 1..)]
+        calibrate_on: Vec<String>,
     },
     /// Run the baseline stack over a canonical log and compare with its onboard values.
     Replay {
@@ -181,34 +186,30 @@ fn run(cli: Cli) -> Result<()> {
                 g.reused
             );
         }
-        Command::Calibrate { config, real, mapping: mapping_path, flights } => {
+        Command::Calibrate { config, real, mapping: mapping_path, flights, calibrate_on } => {
             let resolved = DatasetConfig::load(&config)?;
             let mapping = Mapping::load(&mapping_path)?;
             let dt = f64::from(resolved.stack.sample_period_s());
-            let mut recorded: Vec<PathBuf> = std::fs::read_dir(&real)
-                .map_err(|e| Error::io(&real, e))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|x| x == "csv"))
-                .collect();
-            recorded.sort();
-            if recorded.is_empty() {
-                return Err(Error::file(&real, "no .csv logs to compare with"));
+            let recorded = datagen::real::recorded_logs(&real)?;
+            let stem = |p: &Path| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let named = |p: &Path, name: &str| stem(p) == name || p.file_name().is_some_and(|f| f == name);
+            if let Some(unknown) = calibrate_on.iter().find(|n| !recorded.iter().any(|p| named(p, n))) {
+                return Err(Error::file(&real, format!("--calibrate-on {unknown}: no such .csv log here")));
             }
-            let mut columns: Vec<(String, Statistics)> = Vec::new();
+            let mut columns: Vec<RealLog> = Vec::new();
             for path in &recorded {
                 let (log, _) = import(path, &mapping_path, &mapping, &resolved.stack, None)?;
-                let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
                 let stats =
                     statistics(&log, dt).ok_or_else(|| Error::file(path, "too few flapping rows to compare"))?;
-                columns.push((name, stats));
+                let calibration = calibrate_on.is_empty() || calibrate_on.iter().any(|n| named(path, n));
+                columns.push(RealLog { name: stem(path), calibration, stats });
             }
-            let real_pooled = pooled(&columns.iter().map(|(_, s)| s.clone()).collect::<Vec<_>>());
             let simulated: Vec<Statistics> = dataset::demonstration_flights(&resolved, flights)
                 .iter()
                 .filter_map(|entry| statistics(&dataset::generate_flight(&resolved, entry), dt))
                 .collect();
             let sim_pooled = pooled(&simulated);
-            print_calibration(&columns, &real_pooled, &sim_pooled, simulated.len());
+            print_calibration(&columns, &sim_pooled, simulated.len());
         }
         Command::Replay { log, stack: stack_path, overrides, start_level, out } => {
             let stack = load_stack(&stack_path, &overrides)?;
@@ -225,35 +226,69 @@ fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
-fn print_calibration(real: &[(String, Statistics)], real_pooled: &Statistics, simulated: &Statistics, flights: usize) {
-    let cell = |v: Option<f64>| v.map_or_else(|| "—".to_owned(), |v| format!("{v:.3}"));
-    let names: Vec<&str> = real.iter().map(|(n, _)| n.as_str()).collect();
-    println!("| statistic | {} | real (pooled) | simulated ({flights} flights) | sim / real |", names.join(" | "));
-    println!("|---|{}---|---|---|", "---|".repeat(names.len()));
-    let per_log: Vec<_> = real.iter().map(|(_, s)| calibration::rows(s)).collect();
-    let mut tracking = vec![
-        (
-            "pitch tracking RMSE (slow pitch vs reference), deg",
-            real_pooled.pitch_tracking_rmse_deg,
-            simulated.pitch_tracking_rmse_deg,
-        ),
-        ("yaw tracking RMSE, deg", real_pooled.yaw_tracking_rmse_deg, simulated.yaw_tracking_rmse_deg),
-    ];
-    for (i, ((name, r), (_, s))) in
-        calibration::rows(real_pooled).into_iter().zip(calibration::rows(simulated)).enumerate()
-    {
+/// A recorded log's statistics and whether the simulator was calibrated on it.
+struct RealLog {
+    name: String,
+    calibration: bool,
+    stats: Statistics,
+}
+
+fn print_calibration(real: &[RealLog], simulated: &Statistics, flights: usize) {
+    let cell = |v: Option<f64>| v.map_or_else(|| "—".to_owned(), |v| format!("{v:.4}"));
+    let pool = |calibration: bool| {
+        let set: Vec<Statistics> =
+            real.iter().filter(|l| l.calibration == calibration).map(|l| l.stats.clone()).collect();
+        (!set.is_empty()).then(|| pooled(&set))
+    };
+    let (calibration_pooled, held_out_pooled) = (pool(true), pool(false));
+    let role = |l: &RealLog| if l.calibration { "calibration" } else { "held out" };
+    let names: Vec<String> = real.iter().map(|l| format!("{} ({})", l.name, role(l))).collect();
+    println!(
+        "| statistic | {} | calibration logs (pooled) | held-out logs (pooled) | simulated ({flights} flights) | sim / calibration | sim / held-out |",
+        names.join(" | ")
+    );
+    println!("|---|{}---|---|---|---|---|", "---|".repeat(names.len()));
+    let per_log: Vec<_> = real.iter().map(|l| calibration::rows(&l.stats)).collect();
+    let pooled_rows = |p: &Option<Statistics>| p.as_ref().map(calibration::rows);
+    let (calibration_rows, held_out_rows) = (pooled_rows(&calibration_pooled), pooled_rows(&held_out_pooled));
+    let value = |rows: &Option<Vec<(String, Option<f64>)>>, i: usize| rows.as_ref().and_then(|r| r[i].1);
+    let mut within = [(0, 0); 2];
+    let ratio = |r: Option<f64>, s: Option<f64>, count: &mut (usize, usize)| match (r, s) {
+        (Some(r), Some(s)) if r.abs() > 1e-12 => {
+            let q = s / r;
+            let ok = (q - 1.0).abs() <= 0.2;
+            *count = (count.0 + usize::from(ok), count.1 + 1);
+            format!("{q:.2} {}", if ok { "✓" } else { "✗" })
+        }
+        _ => "—".to_owned(),
+    };
+    for (i, (name, s)) in calibration::rows(simulated).into_iter().enumerate() {
         let logs: Vec<String> = per_log.iter().map(|rows| cell(rows[i].1)).collect();
-        let ratio = match (r, s) {
-            (Some(r), Some(s)) if r.abs() > 1e-12 => {
-                let q = s / r;
-                format!("{q:.2} {}", if (q - 1.0).abs() <= 0.2 { "✓" } else { "✗ (beyond 20%)" })
-            }
-            _ => "—".to_owned(),
-        };
-        println!("| {name} | {} | {} | {} | {ratio} |", logs.join(" | "), cell(r), cell(s));
+        let (c, h) = (value(&calibration_rows, i), value(&held_out_rows, i));
+        let [on_calibration, on_held_out] = &mut within;
+        let (qc, qh) = (ratio(c, s, on_calibration), ratio(h, s, on_held_out));
+        println!("| {name} | {} | {} | {} | {} | {qc} | {qh} |", logs.join(" | "), cell(c), cell(h), cell(s));
     }
-    for (name, r, s) in tracking.drain(..) {
-        println!("| {name} | {} | {} | {} | (not calibrated) |", vec!["·"; names.len()].join(" | "), cell(r), cell(s));
+    type Get = fn(&Statistics) -> Option<f64>;
+    let tracking: [(&str, Get); 2] = [
+        ("pitch tracking RMSE (slow pitch vs reference), deg", |s| s.pitch_tracking_rmse_deg),
+        ("yaw tracking RMSE, deg", |s| s.yaw_tracking_rmse_deg),
+    ];
+    for (name, get) in tracking {
+        let (c, h) = (calibration_pooled.as_ref().and_then(get), held_out_pooled.as_ref().and_then(get));
+        println!(
+            "| {name} | {} | {} | {} | {} | (not calibrated) | |",
+            vec!["·"; names.len()].join(" | "),
+            cell(c),
+            cell(h),
+            cell(get(simulated))
+        );
+    }
+    println!();
+    for (set, (ok, all)) in ["calibration", "held-out"].iter().zip(within) {
+        if all > 0 {
+            println!("within 20% of the {set} logs: {ok} of {all} statistics");
+        }
     }
 }
 

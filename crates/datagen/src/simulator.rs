@@ -72,6 +72,16 @@ impl Harmonics {
         (value, slope)
     }
 
+    /// Each amplitude scaled by `1 + amplitude·N(0, 1)` (at least 0), each phase shifted by
+    /// `phase_deg·N(0, 1)`.
+    fn randomised(&self, amplitude: f32, phase_deg: f32, rng: &mut impl Rng) -> Harmonics {
+        let mut normal = || rng.sample::<f32, _>(StandardNormal);
+        Harmonics {
+            amplitudes: self.amplitudes.iter().map(|a| a * (1.0 + amplitude * normal()).max(0.0)).collect(),
+            phases_deg: self.phases_deg.iter().map(|p| p + phase_deg * normal()).collect(),
+        }
+    }
+
     fn is_valid(&self) -> bool {
         self.amplitudes.len() == self.phases_deg.len()
             && self.amplitudes.iter().chain(&self.phases_deg).all(|v| v.is_finite())
@@ -120,6 +130,28 @@ pub struct DisturbanceConfig {
     pub correlation_time_s: f32,
 }
 
+/// Per-flight randomisation of the robot's wingbeat: each harmonic of the undulation and of
+/// the flapping acceleration drawn once per flight around its configured value.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RandomisationConfig {
+    /// Relative standard deviation of each harmonic amplitude, fraction.
+    pub harmonic_amplitude: f32,
+    /// Standard deviation of each harmonic phase, deg.
+    pub harmonic_phase_deg: f32,
+    /// Servo delay, s: uniform range of the per-flight delay between the commanded strokes
+    /// and the wings (and so the body) following them, rounded to control periods.
+    pub servo_delay_s: [f32; 2],
+}
+
+impl RandomisationConfig {
+    /// This flight's servo delay in control periods.
+    pub fn servo_delay_steps(&self, control_period_s: f32, rng: &mut impl Rng) -> usize {
+        let [low, high] = self.servo_delay_s;
+        (rng.random_range(low..=high) / control_period_s).round() as usize
+    }
+}
+
 /// Everything the robot model is configured by.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -136,6 +168,7 @@ pub struct SimulatorConfig {
     pub flapping_acceleration: FlappingAccelerationConfig,
     pub disturbance: DisturbanceConfig,
     pub jitter: JitterConfig,
+    pub randomisation: RandomisationConfig,
 }
 
 /// A configuration value out of range: the key and what it must be.
@@ -187,9 +220,31 @@ impl SimulatorConfig {
                 "as many phases as amplitudes, amplitudes ≥ 0",
             )?;
         }
+        let r = &self.randomisation;
+        require(non_negative(r.harmonic_amplitude), "randomisation.harmonic_amplitude", "finite and ≥ 0")?;
+        require(non_negative(r.harmonic_phase_deg), "randomisation.harmonic_phase_deg", "finite and ≥ 0")?;
+        let [low, high] = r.servo_delay_s;
+        require(
+            non_negative(low) && low <= high && high <= 0.2,
+            "randomisation.servo_delay_s",
+            "[low, high] with 0 ≤ low ≤ high ≤ 0.2",
+        )?;
         let d = &self.disturbance;
         require(d.std_deg_s2.iter().all(|v| non_negative(*v)), "disturbance.std_deg_s2", "finite and ≥ 0")?;
         require(positive(d.correlation_time_s), "disturbance.correlation_time_s", "finite and > 0")
+    }
+}
+
+impl SimulatorConfig {
+    /// This flight's robot: every harmonic drawn per `randomisation`.
+    pub fn randomised(&self, rng: &mut impl Rng) -> SimulatorConfig {
+        let (a, p) = (self.randomisation.harmonic_amplitude, self.randomisation.harmonic_phase_deg);
+        let mut draw = |h: &Harmonics| h.randomised(a, p, rng);
+        let (u, f) = (&self.undulation, &self.flapping_acceleration);
+        let undulation =
+            UndulationConfig { roll: draw(&u.roll), pitch: draw(&u.pitch), yaw: draw(&u.yaw), ..u.clone() };
+        let flapping_acceleration = FlappingAccelerationConfig { x: draw(&f.x), y: draw(&f.y), z: draw(&f.z) };
+        SimulatorConfig { undulation, flapping_acceleration, ..self.clone() }
     }
 }
 

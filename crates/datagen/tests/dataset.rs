@@ -147,6 +147,13 @@ fn bad_configs_are_refused_with_the_key_named() {
         ("scenarios = []\n", "key `scenarios`: must be a non-empty list"),
         ("[simulator]\nintegration_rate_hz = 100.0\n", "key `simulator.integration_rate_hz`: must be ≥ 1000"),
         ("[split]\ntrain = 0.9\n", "key `split`"),
+        ("[imu]\nimpulse_probability = 1.5\n", "key `imu.impulse_probability`: must be in [0, 1]"),
+        ("[imu]\nimpulse_acc_g = [0.1, -0.1, 0.0]\n", "key `imu.impulse_acc_g`: must be finite and ≥ 0"),
+        ("[imu]\nflight_noise_variation = -0.2\n", "key `imu.flight_noise_variation`: must be finite and ≥ 0"),
+        (
+            "[simulator.randomisation]\nharmonic_amplitude = 0.1\nharmonic_phase_deg = -5.0\n",
+            "key `simulator.randomisation.harmonic_phase_deg`: must be finite and ≥ 0",
+        ),
     ];
     for (i, (extra, expected)) in cases.iter().enumerate() {
         let config = dir.join(format!("bad{i}.toml"));

@@ -119,26 +119,35 @@ fn undulation_follows_the_flapping_frequency() {
 fn baseline_tracks_a_pitch_step() {
     let config = DatasetConfig::load(&common::config("datagen.toml")).unwrap();
     let stack = config.stack;
-    let mut pilot = StepPilot { before_deg: -30.0, after_deg: -10.0, step_at_s: 15.0, t_s: 0.0 };
-    let mut rng = StdRng::seed_from_u64(11);
-    let flown = fly(&setup(&config, 3.25, 30.0), &mut baseline(&stack), &mut pilot, &mut rng).log;
-    let log = datagen::replay::replay_stack(&flown, &stack, datagen::replay::Start::Level).unwrap();
-    let (reference, slow) = (log.get(Column::RefPitch).unwrap(), log.get(Column::PitchRls).unwrap());
-    let rmse = |rows: std::ops::Range<usize>| {
-        let n = rows.len() as f32;
-        (rows.map(|k| (reference[k] - slow[k]).powi(2)).sum::<f32>() / n).sqrt()
+    // Per-flight randomisation (harmonics, IMU levels) and gusts spread one flight's figures
+    // (settled RMSE 3.0–9.1° over seeds 1–8): the medians over eight flights are checked.
+    let mut figures: Vec<[f32; 4]> = (1..=8)
+        .map(|seed| {
+            let mut pilot = StepPilot { before_deg: -30.0, after_deg: -10.0, step_at_s: 15.0, t_s: 0.0 };
+            let mut rng = StdRng::seed_from_u64(seed);
+            let flown = fly(&setup(&config, 3.25, 30.0), &mut baseline(&stack), &mut pilot, &mut rng).log;
+            let log = datagen::replay::replay_stack(&flown, &stack, datagen::replay::Start::Level).unwrap();
+            let (reference, slow) = (log.get(Column::RefPitch).unwrap(), log.get(Column::PitchRls).unwrap());
+            let rmse = |rows: std::ops::Range<usize>| {
+                let n = rows.len() as f32;
+                (rows.map(|k| (reference[k] - slow[k]).powi(2)).sum::<f32>() / n).sqrt()
+            };
+            // Settled before the step, the transient, settled again 3 s after it, the tail.
+            let tail: f32 = slow[2500..3000].iter().sum::<f32>() / 500.0;
+            [rmse(800..1500), rmse(1500..1800), rmse(1800..3000), tail]
+        })
+        .collect();
+    let median = |i: usize, figures: &mut Vec<[f32; 4]>| {
+        figures.sort_by(|a, b| a[i].total_cmp(&b[i]));
+        0.5 * (figures[3][i] + figures[4][i])
     };
-    // Settled before the step, settled again 3 s after it.
-    let before = rmse(800..1500);
-    let after = rmse(1800..3000);
-    let transient = rmse(1500..1800);
+    let [before, transient, after, tail] = [0, 1, 2, 3].map(|i| median(i, &mut figures));
     eprintln!(
-        "pitch step -30° → -10°: RMSE settled before {before:.2}°, step transient {transient:.2}°, settled after {after:.2}°"
+        "pitch step -30° → -10° (medians of 8 flights): RMSE settled before {before:.2}°, step transient {transient:.2}°, settled after {after:.2}°"
     );
     // The slow pitch still carries a few degrees of wingbeat residue and gusts.
     assert!(before < 4.0 && after < 4.0, "before {before}, after {after}");
     assert!(transient > after, "the step must show as a transient");
-    let tail: f32 = slow[2500..3000].iter().sum::<f32>() / 500.0;
     assert!((tail + 10.0).abs() < 2.0, "slow pitch settles at {tail}");
 }
 
@@ -228,5 +237,29 @@ fn the_harness_flies_the_onboard_cascade_step_for_step() {
         }
         // The direct-pulse flight reaches the servo limits, so the clamp is on the compared path.
         assert_eq!(at_limit > 0, pulses, "{at_limit} steps at a servo limit");
+    }
+}
+
+#[test]
+fn simulated_imu_is_spiky_and_its_wingbeat_sits_on_the_fundamental() {
+    let config = DatasetConfig::load(&common::config("datagen-quick.toml")).unwrap();
+    let smooth = {
+        let mut c = config.clone();
+        c.dataset.imu.impulse_probability = 0.0;
+        c
+    };
+    let spectral = |config: &datagen::dataset::ResolvedConfig| {
+        let entry = &datagen::dataset::demonstration_flights(config, 1)[0];
+        let log = datagen::dataset::generate_flight(config, entry);
+        datagen::calibration::statistics(&log, 0.01).unwrap().spectral.unwrap()
+    };
+    let (spiky, smooth) = (spectral(&config), spectral(&smooth));
+    // Pitch rate: the fundamental carries most of the power (over 2/3; the real logs: 3/4).
+    let gyro_y = spiky.band_power[1];
+    assert!(gyro_y[0] > 2.0 * gyro_y[1..].iter().sum::<f64>(), "{gyro_y:?}");
+    // Accelerometer x and y: heavy-tailed with impulses, near-Gaussian without.
+    for axis in [3, 4] {
+        assert!(spiky.excess_kurtosis[axis] > 1.0, "axis {axis}: {}", spiky.excess_kurtosis[axis]);
+        assert!(smooth.excess_kurtosis[axis].abs() < 0.7, "axis {axis}: {}", smooth.excess_kurtosis[axis]);
     }
 }
