@@ -80,7 +80,11 @@ impl ImuConfig {
 
     /// This flight's sensor: noise, vibration and impulse levels scaled by one draw of
     /// `1 + flight_noise_variation·N(0, 1)` (at least 0).
+    /// Without variation it draws nothing (a flight's stream is the one it had without it).
     pub fn randomised(&self, rng: &mut impl Rng) -> ImuConfig {
+        if self.flight_noise_variation == 0.0 {
+            return *self;
+        }
         let scale = (1.0 + self.flight_noise_variation * rng.sample::<f32, _>(StandardNormal)).max(0.0);
         let scaled = |v: [f32; 3]| v.map(|x| x * scale);
         ImuConfig {

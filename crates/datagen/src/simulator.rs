@@ -146,9 +146,11 @@ pub struct RandomisationConfig {
 
 impl RandomisationConfig {
     /// This flight's servo delay in control periods.
+    /// A fixed delay draws nothing (a flight's stream is the one it had without this draw).
     pub fn servo_delay_steps(&self, control_period_s: f32, rng: &mut impl Rng) -> usize {
         let [low, high] = self.servo_delay_s;
-        (rng.random_range(low..=high) / control_period_s).round() as usize
+        let delay_s = if low == high { low } else { rng.random_range(low..=high) };
+        (delay_s / control_period_s).round() as usize
     }
 }
 
@@ -237,8 +239,12 @@ impl SimulatorConfig {
 
 impl SimulatorConfig {
     /// This flight's robot: every harmonic drawn per `randomisation`.
+    /// Without randomisation it draws nothing (a flight's stream is the one it had without it).
     pub fn randomised(&self, rng: &mut impl Rng) -> SimulatorConfig {
         let (a, p) = (self.randomisation.harmonic_amplitude, self.randomisation.harmonic_phase_deg);
+        if a == 0.0 && p == 0.0 {
+            return self.clone();
+        }
         let mut draw = |h: &Harmonics| h.randomised(a, p, rng);
         let (u, f) = (&self.undulation, &self.flapping_acceleration);
         let undulation =

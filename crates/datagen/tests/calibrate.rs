@@ -6,7 +6,10 @@ mod common;
 use std::process::Command;
 
 fn calibrate(real: &std::path::Path, extra: &[&str]) -> std::process::Output {
-    let config = common::config("datagen.toml");
+    calibrate_config(&common::config("datagen.toml"), real, extra)
+}
+
+fn calibrate_config(config: &std::path::Path, real: &std::path::Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec!["calibrate", "--config", config.to_str().unwrap(), "--real", real.to_str().unwrap()];
     args.extend_from_slice(&["--flights", "2"]);
     args.extend_from_slice(extra);
@@ -50,7 +53,20 @@ fn calibrate_holds_logs_out_and_reports_spectral_statistics() {
         let q = held_out_ratio(&table, statistic);
         assert!((q - 1.0).abs() <= 0.3, "{statistic}: sim / held-out {q}");
     }
-    assert!(held_out_ratio(&table, "acc y high-passed excess kurtosis") > 0.25);
+    // Without impulses (the default config, for now) the simulated accelerometer is Gaussian;
+    // with the calibration table's impulses it is heavy-tailed like the robot's.
+    assert!(held_out_ratio(&table, "acc y high-passed excess kurtosis") < 0.25);
+    let scratch = common::scratch("calibrate-spiky");
+    let spiky = scratch.join("spiky.toml");
+    let text = format!(
+        "extends = {:?}\nstack = {:?}\n[imu]\nimpulse_probability = 0.01\nimpulse_gyro_dps = [125.0, 0.0, 90.0]\nimpulse_acc_g = [2.0, 0.75, 0.0]\n",
+        common::config("datagen.toml"),
+        common::config("stack.toml")
+    );
+    std::fs::write(&spiky, text).unwrap();
+    let output = calibrate_config(&spiky, &real, &on);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(held_out_ratio(&String::from_utf8_lossy(&output.stdout), "acc y high-passed excess kurtosis") > 0.25);
 
     // A log that is not there is refused by name.
     let output = calibrate(&real, &["--calibrate-on", "no_such_log"]);
