@@ -203,6 +203,29 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         assert!(width >= 800 && height >= 300, "{plot}: {width}×{height}");
     }
 
+    // An exported cascade scored on a canonical log through snn-infer, as `evaluate --artifact`
+    // runs it: estimation against the log's Madgwick, the pitch offset the controller drives,
+    // not the yaw offset it does not.
+    let evaluate = |log: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_snn-train"))
+            .current_dir(repo())
+            .args(["evaluate", "--artifact"])
+            .arg(run.join("artifacts/snn-pitch.snn"))
+            .arg(log)
+            .output()
+            .unwrap()
+    };
+    let output = evaluate(&run.join("parity-flight.csv"));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    for row in ["| Estimation | Roll |", "| Estimation | Pitch (RLS-filtered) |", "| Control | Pitch offset |"] {
+        assert!(stdout.contains(row), "{row} missing:\n{stdout}");
+    }
+    assert!(!stdout.contains("| Yaw offset |"), "{stdout}");
+    let output = evaluate(Path::new("/nonexistent/log.csv"));
+    assert!(!output.status.success());
+    assert!(String::from_utf8_lossy(&output.stderr).contains("/nonexistent/log.csv"));
+
     // Unchanged: everything is skipped.
     let loaded = LoadedPipeline::load(&config, &[]).unwrap();
     let again = snn_train::lab::pipeline::run(&loaded, &Quiet).unwrap();
