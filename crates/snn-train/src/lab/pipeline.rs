@@ -373,12 +373,10 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
         let find = |key: &str| trained.iter().find(|t| t.key == key);
         let (Some(estimator), Some(controller)) = (find(estimator_key), find(controller_key)) else { continue };
         let artifact = artifacts_dir.join(format!("{cascade}.snn"));
-        let export_hash = hash(&[b"export", VERSION, estimator.hash.as_bytes(), controller.hash.as_bytes()]);
         let stage = format!("export-{cascade}");
-        export_cascade(
+        let export_hash = export_cascade(
             &stages,
             &stage,
-            &export_hash,
             estimator,
             controller,
             &artifact,
@@ -451,12 +449,10 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 })?;
                 let estimator = Trained { key: estimator_key, resolved, hash: train_hash };
                 let artifact = fold_dir.join(format!("{cascade}.snn"));
-                let export_hash = hash(&[b"export", VERSION, estimator.hash.as_bytes(), controller.hash.as_bytes()]);
                 let stage = format!("fold-{stem}-export-{cascade}");
-                export_cascade(
+                let export_hash = export_cascade(
                     &stages,
                     &stage,
-                    &export_hash,
                     &estimator,
                     controller,
                     &artifact,
@@ -564,12 +560,12 @@ struct RealEvaluation<'a> {
     unusable: &'a [(String, String)],
 }
 
-/// Exports and parity-checks a cascade as a stage (its summary beside the artifact).
+/// Exports and parity-checks a cascade as a stage (its summary beside the artifact); returns
+/// the stage's hash (of the two trainings it exports).
 #[allow(clippy::too_many_arguments)]
 fn export_cascade(
     stages: &Stages,
     stage: &str,
-    export_hash: &str,
     estimator: &Trained,
     controller: &Trained,
     artifact: &Path,
@@ -577,10 +573,11 @@ fn export_cascade(
     stack: &snn_infer::stack::StackConfig,
     progress: &dyn PipelineProgress,
     records: &mut Vec<StageRecord>,
-) -> Result<()> {
+) -> Result<String> {
+    let export_hash = hash(&[b"export", VERSION, estimator.hash.as_bytes(), controller.hash.as_bytes()]);
     let (parity, flight) = (crate::export::parity_path(artifact), crate::export::flight_path(artifact));
     let summary = artifact.with_extension("export.txt");
-    stages.run(stage, export_hash, &[artifact, &parity, &flight, &summary], progress, records, |_| {
+    stages.run(stage, &export_hash, &[artifact, &parity, &flight, &summary], progress, records, |_| {
         let report = crate::export::export(
             &estimator.resolved,
             Some(&controller.resolved),
@@ -597,7 +594,8 @@ fn export_cascade(
             ));
         }
         write_atomically(&summary, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(&summary, e)))
-    })
+    })?;
+    Ok(export_hash)
 }
 
 /// A baseline flight of the first synthetic scenario that flies both channels, long
