@@ -1,6 +1,7 @@
 //! Embeds the exported spiking cascade and derives the runtimes' sizes from it, so an artifact
 //! that is missing, does not parse, or is not a spiking estimator + controller fails the build
-//! rather than the robot.
+//! rather than the robot. A fixed-point cascade sets `cfg(fixed_point)`: the firmware then
+//! flies the integer runtime (the ESP32-C3 has no FPU).
 //!
 //! `SNN_ARTIFACT` (default `../../artifacts/snn-cascade.snn`) is the artifact that
 //! `snn-train export` writes.
@@ -30,11 +31,16 @@ fn main() {
     };
     for (part, network) in [("estimator", &estimator), ("controller", &controller)] {
         assert!(
-            network.kind == NeuronKind::Spiking,
-            "{}: the {part} is {:?}, this firmware runs spiking networks",
+            network.kind.is_spiking() && network.kind == estimator.kind,
+            "{}: the {part} is {:?}, this firmware runs spiking networks, both f32 or both fixed-point",
             path.display(),
             network.kind
         );
+    }
+    // A quantised cascade (`snn-train export --quantize`) runs on the integer runtime.
+    println!("cargo::rustc-check-cfg=cfg(fixed_point)");
+    if estimator.kind == NeuronKind::FixedSpiking {
+        println!("cargo::rustc-cfg=fixed_point");
     }
 
     let out = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));

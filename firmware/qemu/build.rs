@@ -4,8 +4,10 @@
 //!
 //! `SNN_ARTIFACT` (default `../../artifacts/snn-cascade.snn`) must be a spiking cascade
 //! (estimator + controller); `ANN_ARTIFACT` (default `../../artifacts/ann-cascade.snn`) is
-//! an optional ANN cascade. Each is exported by `snn-train export`, with its parity flight
-//! (`.flight`, the rows `snn_infer::profile::Flight` reads) beside it.
+//! an optional ANN cascade, `FIXED_ARTIFACT` (default `../../artifacts/fixed-cascade.snn`)
+//! an optional fixed-point spiking one (`snn-train export --quantize`). Each is exported by
+//! `snn-train export`, with its parity flight (`.flight`, the rows
+//! `snn_infer::profile::Flight` reads) beside it.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -17,18 +19,23 @@ use snn_infer::profile::{Feed, Flight, LEADING, threshold_factor_for_rate};
 /// Flight steps embedded for the measurement.
 const STEPS: usize = 1000;
 
-fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, sizes: &mut String) {
+fn embed(name: &str, kind: NeuronKind, variable: &str, default: &str, required: bool, out: &Path, sizes: &mut String) {
     println!("cargo:rerun-if-env-changed={variable}");
+    // An artifact named explicitly must be there.
+    let required = required || std::env::var_os(variable).is_some();
     let path = std::env::var(variable).map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(default));
     println!("cargo:rerun-if-changed={}", path.display());
     let upper = name.to_uppercase();
     let Ok(bytes) = std::fs::read(&path) else {
         assert!(
             !required,
-            "{}: not found; export a spiking cascade there first (README, `snn-infer on a microcontroller`) or set {variable}",
+            "{}: not found; export a cascade there first (README, \"On emulated microcontroller cores\") or set {variable}",
             path.display()
         );
         writeln!(sizes, "pub const {upper}_PRESENT: bool = false;").unwrap();
+        if kind.is_spiking() {
+            writeln!(sizes, "static {upper}_RATE_VARIANTS: [RateVariant; 0] = [];").unwrap();
+        }
         for (suffix, value) in
             [("EST_NEURONS", 1), ("CTRL_NEURONS", 1), ("CTRL_INPUTS", 1), ("CTRL_OUTPUTS", 1), ("STEPS", 0)]
         {
@@ -43,7 +50,6 @@ fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, 
     let (Some(estimator), Some(controller)) = (artifact.estimator(), artifact.controller()) else {
         panic!("{}: a cascade needs an estimator and a controller", path.display());
     };
-    let kind = if name == "snn" { NeuronKind::Spiking } else { NeuronKind::Relu };
     assert!(estimator.kind == kind && controller.kind == kind, "{}: expected {kind:?} networks", path.display());
     let flight_path = path.with_extension("flight");
     println!("cargo:rerun-if-changed={}", flight_path.display());
@@ -64,8 +70,8 @@ fn embed(name: &str, variable: &str, default: &str, required: bool, out: &Path, 
         flight.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
     )
     .unwrap();
-    if kind == NeuronKind::Spiking {
-        rate_variants(&estimator, &controller, artifact.onboard(), flight, out, sizes);
+    if kind.is_spiking() {
+        rate_variants(name, &estimator, &controller, artifact.onboard(), flight, out, sizes);
     }
     writeln!(sizes, "pub const {upper}_PRESENT: bool = true;").unwrap();
     writeln!(sizes, "pub const {upper}_EST_NEURONS: usize = {};", estimator.hidden_neurons()).unwrap();
@@ -81,6 +87,7 @@ const RATE_TARGETS: [u32; 3] = [50, 100, 200];
 /// For each target rate, the estimator and controller with their thresholds scaled to reach
 /// it on the embedded flight (equivalently, their weights divided), embedded as artifacts.
 fn rate_variants(
+    name: &str,
     estimator: &Network<'_>,
     controller: &Network<'_>,
     onboard: &OnboardConfig,
@@ -89,7 +96,8 @@ fn rate_variants(
     sizes: &mut String,
 ) {
     let flight = Flight::new(rows, controller.inputs(), controller.outputs()).expect("whole rows");
-    writeln!(sizes, "static RATE_VARIANTS: [RateVariant; {}] = [", RATE_TARGETS.len()).unwrap();
+    let upper = name.to_uppercase();
+    writeln!(sizes, "static {upper}_RATE_VARIANTS: [RateVariant; {}] = [", RATE_TARGETS.len()).unwrap();
     for target in RATE_TARGETS {
         let mut fields = Vec::new();
         for (network, feed, part) in
@@ -97,7 +105,7 @@ fn rate_variants(
         {
             let (factor, bytes) = threshold_factor_for_rate(network, onboard, &flight, feed, target, flight.steps())
                 .unwrap_or_else(|e| panic!("{part} at {target}‰: {e}"));
-            let file = format!("rate{target}_{part}.snn");
+            let file = format!("{name}_rate{target}_{part}.snn");
             std::fs::write(out.join(&file), bytes).unwrap();
             fields.push(format!(
                 "{part}_threshold_factor: {factor:?}, {part}: &Aligned(*include_bytes!(concat!(env!(\"OUT_DIR\"), \"/{file}\")))"
@@ -120,7 +128,9 @@ fn main() {
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed={memory}");
     let mut sizes = String::new();
-    embed("snn", "SNN_ARTIFACT", "../../artifacts/snn-cascade.snn", true, &out, &mut sizes);
-    embed("ann", "ANN_ARTIFACT", "../../artifacts/ann-cascade.snn", false, &out, &mut sizes);
+    embed("snn", NeuronKind::Spiking, "SNN_ARTIFACT", "../../artifacts/snn-cascade.snn", true, &out, &mut sizes);
+    embed("ann", NeuronKind::Relu, "ANN_ARTIFACT", "../../artifacts/ann-cascade.snn", false, &out, &mut sizes);
+    let fixed = "../../artifacts/fixed-cascade.snn";
+    embed("fixed", NeuronKind::FixedSpiking, "FIXED_ARTIFACT", fixed, false, &out, &mut sizes);
     std::fs::write(out.join("sizes.rs"), sizes).unwrap();
 }

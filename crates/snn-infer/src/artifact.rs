@@ -24,9 +24,20 @@
 //! below — are contiguous), the recurrent weights by source (`[neurons][neurons]`) when
 //! recurrent, and for spiking layers the current leak, voltage leak and threshold (already
 //! through their sigmoid and relu); last the readout by source (`[neurons][outputs]`).
+//!
+//! A fixed-point network section (kind 3, [`crate::fixed`]) has the same header, channels
+//! and layer sizes, then four words — weight bits (16 or 8), input fraction bits `G`,
+//! readout fraction bits, readout shift — and the `f32` scales `c_x`, `c_y`; per layer three
+//! words (input shift, recurrent shift, the fraction bits `F` of its state unit as an
+//! `i32`), the input and recurrent weights by source as
+//! `i16` or `i8` packed little-endian into words (zero-padded to a whole word), then the
+//! current leak and voltage leak (`i32`, Q31) and the threshold (`i32`, in the layer's
+//! state unit); last the readout weights, packed likewise.
+//!
 //! Everything is checked once, at [`Artifact::parse`] — channel codes decoded, sections
-//! contiguous and ending at the checksum, values finite, the onboard configuration valid —
-//! so the step path indexes without checks that could fail.
+//! contiguous and ending at the checksum, values finite, fixed-point shifts and leaks in
+//! range, the onboard configuration valid — so the step path indexes without checks that
+//! could fail.
 
 use crate::channel::Channel;
 use crate::onboard::{ONBOARD_WORDS, OnboardConfig};
@@ -43,11 +54,101 @@ pub const MAX_LAYERS: usize = 4;
 /// Most inputs, and most outputs, a network may have.
 pub const MAX_IO: usize = 16;
 
-/// Neuron kind of a network.
+/// Neuron kind (and number format) of a network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NeuronKind {
+    /// CUBA-LIF, `f32`.
     Spiking = 1,
+    /// ReLU, `f32`.
     Relu = 2,
+    /// CUBA-LIF, fixed point: integer weights, currents, voltages, leaks and thresholds
+    /// ([`crate::fixed`]).
+    FixedSpiking = 3,
+}
+
+impl NeuronKind {
+    /// Whether its neurons spike (either number format).
+    pub fn is_spiking(self) -> bool {
+        matches!(self, NeuronKind::Spiking | NeuronKind::FixedSpiking)
+    }
+}
+
+/// Largest left shift of a spike-driven fixed-point weight (`|w| ≤ 2¹⁵`, so `w << shift`
+/// stays within `i32`).
+pub const MAX_WEIGHT_SHIFT: u32 = 16;
+/// Largest fraction bits of a fixed-point network's inputs and readout.
+pub const MAX_FRAC_BITS: u32 = 30;
+
+/// Fixed-point weights by source, borrowed from the artifact.
+#[derive(Debug, Clone, Copy)]
+pub enum Weights<'a> {
+    I16(&'a [i16]),
+    I8(&'a [i8]),
+}
+
+impl Default for Weights<'_> {
+    fn default() -> Self {
+        Weights::I16(&[])
+    }
+}
+
+impl Weights<'_> {
+    pub fn len(&self) -> usize {
+        match self {
+            Weights::I16(w) => w.len(),
+            Weights::I8(w) => w.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The weight at `index`, widened.
+    pub fn get(&self, index: usize) -> Option<i32> {
+        match self {
+            Weights::I16(w) => w.get(index).map(|v| i32::from(*v)),
+            Weights::I8(w) => w.get(index).map(|v| i32::from(*v)),
+        }
+    }
+}
+
+/// A fixed-point weight matrix: the weights by source and the shift that brings a product
+/// into the state unit of the layer it feeds ([`crate::fixed`] says which way).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FixedMatrix<'a> {
+    pub by_source: Weights<'a>,
+    pub shift: u32,
+}
+
+/// The fixed-point data of one hidden layer (empty in `f32` networks).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FixedLayer<'a> {
+    /// Fraction bits `F` of the layer's state unit `2^-F` (currents, voltages, thresholds):
+    /// the runtime does not need it; host tools convert states with it.
+    pub state_frac_bits: i32,
+    /// `[fan_in][neurons]`.
+    pub input: FixedMatrix<'a>,
+    /// `[neurons][neurons]`, when recurrent.
+    pub recurrent: Option<FixedMatrix<'a>>,
+    /// Q31: `α·2³¹`, `β·2³¹`, rounded, in `0..=i32::MAX`.
+    pub current_leak: &'a [i32],
+    pub voltage_leak: &'a [i32],
+    /// In the layer's state unit.
+    pub threshold: &'a [i32],
+}
+
+/// The fixed-point data of a network besides its layers (zero in `f32` networks).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FixedNetwork<'a> {
+    /// 16 or 8.
+    pub weight_bits: u32,
+    /// An input is held as `round(x·c_x·2^input_frac_bits)`.
+    pub input_frac_bits: u32,
+    /// A scaled output is `y_q · 2^-readout_frac_bits`.
+    pub readout_frac_bits: u32,
+    /// `[last neurons][outputs]`.
+    pub readout: FixedMatrix<'a>,
 }
 
 /// Why an artifact was refused.
@@ -139,6 +240,8 @@ pub struct Layer<'a> {
     pub current_leak: &'a [f32],
     pub voltage_leak: &'a [f32],
     pub threshold: &'a [f32],
+    /// Fixed-point networks only.
+    pub fixed: FixedLayer<'a>,
 }
 
 /// One network, borrowed from the artifact.
@@ -153,8 +256,10 @@ pub struct Network<'a> {
     pub output_scale: &'a [f32],
     layers: [Layer<'a>; MAX_LAYERS],
     layer_count: usize,
-    /// `[last neurons][outputs]`.
+    /// `[last neurons][outputs]` (`f32` networks).
     pub readout_by_source: &'a [f32],
+    /// Fixed-point networks only.
+    pub fixed: FixedNetwork<'a>,
 }
 
 impl<'a> Network<'a> {
@@ -297,6 +402,57 @@ fn decode_channels(codes: &[u32], channels: &mut [Channel; MAX_IO]) -> Result<()
     Ok(())
 }
 
+fn take_i32<'a>(
+    words: &'a [u32],
+    at: &mut usize,
+    count: usize,
+    field: &'static str,
+    valid: impl Fn(i32) -> bool,
+) -> Result<&'a [i32], ArtifactError> {
+    let values: &[i32] = bytemuck::cast_slice(take(words, at, count, field)?);
+    if values.iter().all(|v| valid(*v)) { Ok(values) } else { Err(ArtifactError::Malformed(field)) }
+}
+
+/// Reads `count` packed fixed-point weights of `bits` (16 or 8) and their zero padding.
+fn take_weights<'a>(
+    words: &'a [u32],
+    at: &mut usize,
+    bits: u32,
+    count: usize,
+    field: &'static str,
+) -> Result<Weights<'a>, ArtifactError> {
+    let per_word = (32 / bits) as usize;
+    let raw = take(words, at, count.div_ceil(per_word), field)?;
+    let padding_is_zero = |padding: &[u8]| padding.iter().all(|b| *b == 0);
+    let bytes: &[u8] = bytemuck::cast_slice(raw);
+    let used = count * (bits as usize / 8);
+    if !padding_is_zero(&bytes[used..]) {
+        return Err(ArtifactError::Malformed(field));
+    }
+    Ok(if bits == 16 {
+        Weights::I16(&bytemuck::cast_slice::<u32, i16>(raw)[..count])
+    } else {
+        Weights::I8(&bytemuck::cast_slice::<u32, i8>(raw)[..count])
+    })
+}
+
+/// Reads a packed fixed-point matrix whose shift (the word at `shift`) may be at most
+/// `max_shift`.
+fn take_matrix<'a>(
+    words: &'a [u32],
+    at: &mut usize,
+    bits: u32,
+    count: usize,
+    shift: u32,
+    max_shift: u32,
+    field: &'static str,
+) -> Result<FixedMatrix<'a>, ArtifactError> {
+    if shift > max_shift {
+        return Err(ArtifactError::Malformed(field));
+    }
+    Ok(FixedMatrix { by_source: take_weights(words, at, bits, count, field)?, shift })
+}
+
 /// Reads the network section at `offset`; returns it and where it ends.
 fn parse_network(words: &[u32], offset: usize) -> Result<(Network<'_>, usize), ArtifactError> {
     let mut at = offset;
@@ -304,6 +460,7 @@ fn parse_network(words: &[u32], offset: usize) -> Result<(Network<'_>, usize), A
     let kind = match header[0] {
         1 => NeuronKind::Spiking,
         2 => NeuronKind::Relu,
+        3 => NeuronKind::FixedSpiking,
         _ => return Err(ArtifactError::Malformed("network kind")),
     };
     let (inputs, outputs, layer_count) = (header[1] as usize, header[2] as usize, header[3] as usize);
@@ -320,11 +477,26 @@ fn parse_network(words: &[u32], offset: usize) -> Result<(Network<'_>, usize), A
     decode_channels(take(words, &mut at, inputs, "input channels")?, &mut input_channels)?;
     decode_channels(take(words, &mut at, outputs, "output channels")?, &mut output_channels)?;
     let shapes = take(words, &mut at, 2 * layer_count, "layer sizes")?;
+    let fixed_kind = kind == NeuronKind::FixedSpiking;
+    let mut fixed = FixedNetwork::default();
+    let mut readout_shift = 0;
+    if fixed_kind {
+        let format = take(words, &mut at, 4, "fixed-point format")?;
+        if !matches!(format[0], 8 | 16) {
+            return Err(ArtifactError::Malformed("weight bits"));
+        }
+        if format[1] > MAX_FRAC_BITS || format[2] > MAX_FRAC_BITS {
+            return Err(ArtifactError::Malformed("fraction bits"));
+        }
+        (fixed.weight_bits, fixed.input_frac_bits, fixed.readout_frac_bits) = (format[0], format[1], format[2]);
+        readout_shift = format[3];
+    }
+    let bits = fixed.weight_bits;
     let input_scale = take_f32(words, &mut at, inputs, "input scale")?;
     let output_scale = take_f32(words, &mut at, outputs, "output scale")?;
     let mut layers = [Layer::default(); MAX_LAYERS];
     let mut fan_in = inputs;
-    for (layer, shape) in layers.iter_mut().zip(shapes.chunks(2)) {
+    for (index, (layer, shape)) in layers.iter_mut().zip(shapes.chunks(2)).enumerate() {
         let neurons = shape[0] as usize;
         if neurons == 0 || neurons > 4096 {
             return Err(ArtifactError::Malformed("neurons"));
@@ -336,17 +508,46 @@ fn parse_network(words: &[u32], offset: usize) -> Result<(Network<'_>, usize), A
         };
         layer.neurons = neurons;
         layer.fan_in = fan_in;
-        layer.input_by_source = take_f32(words, &mut at, fan_in * neurons, "input weights")?;
-        layer.recurrent_by_source =
-            if recurrent { Some(take_f32(words, &mut at, neurons * neurons, "recurrent weights")?) } else { None };
-        if kind == NeuronKind::Spiking {
-            layer.current_leak = take_f32(words, &mut at, neurons, "current leak")?;
-            layer.voltage_leak = take_f32(words, &mut at, neurons, "voltage leak")?;
-            layer.threshold = take_f32(words, &mut at, neurons, "threshold")?;
+        if fixed_kind {
+            let shifts = take(words, &mut at, 3, "layer shifts")?;
+            // The first layer's input shift is a right shift of an `i32` sum; every other
+            // shift a left shift of a spike-driven weight.
+            let input_max = if index == 0 { 31 } else { MAX_WEIGHT_SHIFT };
+            let f = &mut layer.fixed;
+            f.state_frac_bits = shifts[2] as i32;
+            if f.state_frac_bits.unsigned_abs() > 62 {
+                return Err(ArtifactError::Malformed("state fraction bits"));
+            }
+            f.input = take_matrix(words, &mut at, bits, fan_in * neurons, shifts[0], input_max, "input weights")?;
+            f.recurrent = if recurrent {
+                let count = neurons * neurons;
+                Some(take_matrix(words, &mut at, bits, count, shifts[1], MAX_WEIGHT_SHIFT, "recurrent weights")?)
+            } else {
+                None
+            };
+            let leak = |q: i32| q >= 0;
+            f.current_leak = take_i32(words, &mut at, neurons, "current leak", leak)?;
+            f.voltage_leak = take_i32(words, &mut at, neurons, "voltage leak", leak)?;
+            f.threshold = take_i32(words, &mut at, neurons, "threshold", |q| q >= 0)?;
+        } else {
+            layer.input_by_source = take_f32(words, &mut at, fan_in * neurons, "input weights")?;
+            layer.recurrent_by_source =
+                if recurrent { Some(take_f32(words, &mut at, neurons * neurons, "recurrent weights")?) } else { None };
+            if kind == NeuronKind::Spiking {
+                layer.current_leak = take_f32(words, &mut at, neurons, "current leak")?;
+                layer.voltage_leak = take_f32(words, &mut at, neurons, "voltage leak")?;
+                layer.threshold = take_f32(words, &mut at, neurons, "threshold")?;
+            }
         }
         fan_in = neurons;
     }
-    let readout_by_source = take_f32(words, &mut at, fan_in * outputs, "readout")?;
+    let readout_by_source = if fixed_kind {
+        fixed.readout =
+            take_matrix(words, &mut at, bits, fan_in * outputs, readout_shift, MAX_WEIGHT_SHIFT, "readout")?;
+        &[][..]
+    } else {
+        take_f32(words, &mut at, fan_in * outputs, "readout")?
+    };
     let network = Network {
         kind,
         input_channels,
@@ -358,6 +559,7 @@ fn parse_network(words: &[u32], offset: usize) -> Result<(Network<'_>, usize), A
         layers,
         layer_count,
         readout_by_source,
+        fixed,
     };
     Ok((network, at))
 }
@@ -418,38 +620,195 @@ impl From<&Network<'_>> for NetworkSpec {
     }
 }
 
-/// Writes an artifact of the onboard configuration and one or two networks (estimator
-/// first); [`Artifact::parse`] reads it.
+/// Fixed-point weights to write.
 #[cfg(feature = "alloc")]
-pub fn build(onboard: &OnboardConfig, networks: &[NetworkSpec]) -> alloc::vec::Vec<u8> {
-    use alloc::vec::Vec;
-    let mut sections: Vec<Vec<u32>> = alloc::vec![onboard.to_words().to_vec()];
-    for network in networks {
-        let mut w: Vec<u32> = Vec::new();
-        w.extend([network.kind as u32, network.input_channels.len() as u32, network.output_channels.len() as u32]);
-        w.push(network.layers.len() as u32);
-        w.extend(network.input_channels.iter().map(|c| *c as u32));
-        w.extend(network.output_channels.iter().map(|c| *c as u32));
-        for layer in &network.layers {
-            w.extend([layer.neurons as u32, u32::from(layer.recurrent_by_source.is_some())]);
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum WeightsSpec {
+    I16(alloc::vec::Vec<i16>),
+    I8(alloc::vec::Vec<i8>),
+}
+
+#[cfg(feature = "alloc")]
+impl WeightsSpec {
+    pub fn bits(&self) -> u32 {
+        match self {
+            WeightsSpec::I16(_) => 16,
+            WeightsSpec::I8(_) => 8,
         }
+    }
+
+    /// Little-endian, zero-padded to whole words.
+    fn words(&self) -> alloc::vec::Vec<u32> {
+        let mut bytes: alloc::vec::Vec<u8> = match self {
+            WeightsSpec::I16(w) => w.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            WeightsSpec::I8(w) => w.iter().map(|v| v.to_le_bytes()[0]).collect(),
+        };
+        bytes.resize(bytes.len().div_ceil(4) * 4, 0);
+        bytes.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    }
+}
+
+#[cfg(feature = "alloc")]
+impl From<Weights<'_>> for WeightsSpec {
+    fn from(weights: Weights<'_>) -> Self {
+        match weights {
+            Weights::I16(w) => WeightsSpec::I16(w.to_vec()),
+            Weights::I8(w) => WeightsSpec::I8(w.to_vec()),
+        }
+    }
+}
+
+/// A fixed-point matrix to write.
+#[cfg(feature = "alloc")]
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FixedMatrixSpec {
+    pub by_source: WeightsSpec,
+    pub shift: u32,
+}
+
+#[cfg(feature = "alloc")]
+impl From<&FixedMatrix<'_>> for FixedMatrixSpec {
+    fn from(matrix: &FixedMatrix<'_>) -> Self {
+        FixedMatrixSpec { by_source: matrix.by_source.into(), shift: matrix.shift }
+    }
+}
+
+/// One hidden layer of a fixed-point network to write.
+#[cfg(feature = "alloc")]
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FixedLayerSpec {
+    pub neurons: usize,
+    pub state_frac_bits: i32,
+    pub input: FixedMatrixSpec,
+    pub recurrent: Option<FixedMatrixSpec>,
+    pub current_leak: alloc::vec::Vec<i32>,
+    pub voltage_leak: alloc::vec::Vec<i32>,
+    pub threshold: alloc::vec::Vec<i32>,
+}
+
+/// A fixed-point spiking network to write (every matrix of one weight width).
+#[cfg(feature = "alloc")]
+#[derive(Debug, Clone, PartialEq)]
+pub struct FixedNetworkSpec {
+    pub input_channels: alloc::vec::Vec<Channel>,
+    pub output_channels: alloc::vec::Vec<Channel>,
+    pub input_scale: alloc::vec::Vec<f32>,
+    pub output_scale: alloc::vec::Vec<f32>,
+    pub input_frac_bits: u32,
+    pub readout_frac_bits: u32,
+    pub layers: alloc::vec::Vec<FixedLayerSpec>,
+    pub readout: FixedMatrixSpec,
+}
+
+#[cfg(feature = "alloc")]
+impl FixedNetworkSpec {
+    /// The fixed-point network of a parsed artifact, to write again; `None` for an `f32` one.
+    pub fn of(network: &Network<'_>) -> Option<Self> {
+        (network.kind == NeuronKind::FixedSpiking).then(|| FixedNetworkSpec {
+            input_channels: network.input_channels().to_vec(),
+            output_channels: network.output_channels().to_vec(),
+            input_scale: network.input_scale.to_vec(),
+            output_scale: network.output_scale.to_vec(),
+            input_frac_bits: network.fixed.input_frac_bits,
+            readout_frac_bits: network.fixed.readout_frac_bits,
+            layers: network
+                .layers()
+                .iter()
+                .map(|l| FixedLayerSpec {
+                    neurons: l.neurons,
+                    state_frac_bits: l.fixed.state_frac_bits,
+                    input: (&l.fixed.input).into(),
+                    recurrent: l.fixed.recurrent.as_ref().map(FixedMatrixSpec::from),
+                    current_leak: l.fixed.current_leak.to_vec(),
+                    voltage_leak: l.fixed.voltage_leak.to_vec(),
+                    threshold: l.fixed.threshold.to_vec(),
+                })
+                .collect(),
+            readout: (&network.fixed.readout).into(),
+        })
+    }
+}
+
+/// A network section [`build`] can write.
+#[cfg(feature = "alloc")]
+pub trait SectionSpec {
+    /// The section's words (module docs).
+    fn section_words(&self) -> alloc::vec::Vec<u32>;
+}
+
+/// The words every network section starts with: kind, sizes, channels, layer shapes.
+#[cfg(feature = "alloc")]
+fn section_header(
+    kind: NeuronKind,
+    inputs: &[Channel],
+    outputs: &[Channel],
+    shapes: impl ExactSizeIterator<Item = (usize, bool)>,
+) -> alloc::vec::Vec<u32> {
+    let mut w = alloc::vec![kind as u32, inputs.len() as u32, outputs.len() as u32, shapes.len() as u32];
+    w.extend(inputs.iter().map(|c| *c as u32));
+    w.extend(outputs.iter().map(|c| *c as u32));
+    for (neurons, recurrent) in shapes {
+        w.extend([neurons as u32, u32::from(recurrent)]);
+    }
+    w
+}
+
+#[cfg(feature = "alloc")]
+impl SectionSpec for NetworkSpec {
+    fn section_words(&self) -> alloc::vec::Vec<u32> {
+        let shapes = self.layers.iter().map(|l| (l.neurons, l.recurrent_by_source.is_some()));
+        let mut w = section_header(self.kind, &self.input_channels, &self.output_channels, shapes);
         let mut floats = |values: &[f32]| w.extend(values.iter().map(|v| v.to_bits()));
-        floats(&network.input_scale);
-        floats(&network.output_scale);
-        for layer in &network.layers {
+        floats(&self.input_scale);
+        floats(&self.output_scale);
+        for layer in &self.layers {
             floats(&layer.input_by_source);
             if let Some(r) = &layer.recurrent_by_source {
                 floats(r);
             }
-            if network.kind == NeuronKind::Spiking {
+            if self.kind == NeuronKind::Spiking {
                 floats(&layer.current_leak);
                 floats(&layer.voltage_leak);
                 floats(&layer.threshold);
             }
         }
-        floats(&network.readout_by_source);
-        sections.push(w);
+        floats(&self.readout_by_source);
+        w
     }
+}
+
+#[cfg(feature = "alloc")]
+impl SectionSpec for FixedNetworkSpec {
+    fn section_words(&self) -> alloc::vec::Vec<u32> {
+        let shapes = self.layers.iter().map(|l| (l.neurons, l.recurrent.is_some()));
+        let kind = NeuronKind::FixedSpiking;
+        let mut w = section_header(kind, &self.input_channels, &self.output_channels, shapes);
+        w.extend([self.readout.by_source.bits(), self.input_frac_bits, self.readout_frac_bits, self.readout.shift]);
+        w.extend(self.input_scale.iter().chain(&self.output_scale).map(|v| v.to_bits()));
+        let integers = |w: &mut alloc::vec::Vec<u32>, values: &[i32]| w.extend(values.iter().map(|v| *v as u32));
+        for layer in &self.layers {
+            let recurrent_shift = layer.recurrent.as_ref().map_or(0, |r| r.shift);
+            w.extend([layer.input.shift, recurrent_shift, layer.state_frac_bits as u32]);
+            w.extend(layer.input.by_source.words());
+            if let Some(r) = &layer.recurrent {
+                w.extend(r.by_source.words());
+            }
+            integers(&mut w, &layer.current_leak);
+            integers(&mut w, &layer.voltage_leak);
+            integers(&mut w, &layer.threshold);
+        }
+        w.extend(self.readout.by_source.words());
+        w
+    }
+}
+
+/// Writes an artifact of the onboard configuration and one or two networks (estimator
+/// first); [`Artifact::parse`] reads it.
+#[cfg(feature = "alloc")]
+pub fn build<S: SectionSpec>(onboard: &OnboardConfig, networks: &[S]) -> alloc::vec::Vec<u8> {
+    use alloc::vec::Vec;
+    let mut sections: Vec<Vec<u32>> = alloc::vec![onboard.to_words().to_vec()];
+    sections.extend(networks.iter().map(SectionSpec::section_words));
     let header = 6 + networks.len();
     let mut words: Vec<u32> = Vec::new();
     words.extend(bytemuck::cast_slice::<u8, u32>(&MAGIC).iter().copied());

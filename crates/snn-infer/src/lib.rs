@@ -1,4 +1,4 @@
-//! Everything that runs onboard the flapping-wing robot, `no_std`, `f32`, no allocation.
+//! Everything that runs onboard the flapping-wing robot, `no_std`, no allocation.
 //!
 //! The baseline flight stack that flew the real robot lives here so that one implementation
 //! serves offline replay (in `datagen`) and firmware (as the fallback controller):
@@ -11,7 +11,7 @@
 //! any of it runs.
 //!
 //! The learned replacement: an [`artifact`] (networks plus the [`onboard`] configuration)
-//! run by the [`runtime`]s inside the [`cascade`], behind the input checks and failsafe of
+//! run by the [`runtime`]s (in `f32`, or in integers: [`fixed`]) inside the [`cascade`], behind the input checks and failsafe of
 //! [`failsafe`]; [`profile`] measures its cost.
 #![no_std]
 #![forbid(unsafe_code)]
@@ -26,6 +26,7 @@ pub mod cascade;
 pub mod channel;
 pub mod cpg;
 pub mod failsafe;
+pub mod fixed;
 pub mod flight;
 pub mod gyro_bias;
 pub mod madgwick;

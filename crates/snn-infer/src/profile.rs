@@ -235,13 +235,22 @@ pub fn profile_network<R: NetworkRuntime, K: Clock>(
 
 /// A spiking network's artifact (with `onboard`) rewritten with every threshold multiplied
 /// by `factor` — for spike trains, the same as dividing all its weights by `factor`, since
-/// with a hard reset to zero the voltage is linear in the weights.
+/// with a hard reset to zero the voltage is linear in the weights. A fixed-point network's
+/// thresholds are rounded to its state unit (at most `i32::MAX`, where it never fires).
 #[cfg(feature = "alloc")]
 pub fn with_threshold_factor(
     network: &Network<'_>,
     onboard: &crate::onboard::OnboardConfig,
     factor: f32,
 ) -> alloc::vec::Vec<u8> {
+    if let Some(mut fixed) = crate::artifact::FixedNetworkSpec::of(network) {
+        for layer in &mut fixed.layers {
+            for t in &mut layer.threshold {
+                *t = libm::round(f64::from(*t) * f64::from(factor)).min(f64::from(i32::MAX)) as i32;
+            }
+        }
+        return crate::artifact::build(onboard, &[fixed]);
+    }
     let mut spec = crate::artifact::NetworkSpec::from(network);
     for layer in &mut spec.layers {
         layer.threshold.iter_mut().for_each(|t| *t *= factor);
@@ -261,7 +270,8 @@ pub fn threshold_factor_for_rate(
     target_per_mille: u32,
     steps: usize,
 ) -> Result<(f32, alloc::vec::Vec<u8>), crate::artifact::ArtifactError> {
-    use crate::artifact::ArtifactBuf;
+    use crate::artifact::{ArtifactBuf, NeuronKind};
+    use crate::fixed::FixedEventSnn;
     use crate::runtime::{EventSnn, LifVecs};
     struct Untimed;
     impl Clock for Untimed {
@@ -274,8 +284,12 @@ pub fn threshold_factor_for_rate(
         let buffer = ArtifactBuf::new(&bytes);
         let artifact = buffer.parse()?;
         let scaled = artifact.estimator().ok_or(crate::artifact::ArtifactError::Malformed("network"))?;
-        let mut runtime = EventSnn::new(scaled, LifVecs::new(scaled.hidden_neurons()))?;
-        let profile = profile_network(&mut runtime, flight, feed, 1.0, steps, &mut Untimed);
+        let n = scaled.hidden_neurons();
+        let profile = if scaled.kind == NeuronKind::FixedSpiking {
+            profile_network(&mut FixedEventSnn::new(scaled, LifVecs::new(n))?, flight, feed, 1.0, steps, &mut Untimed)
+        } else {
+            profile_network(&mut EventSnn::new(scaled, LifVecs::new(n))?, flight, feed, 1.0, steps, &mut Untimed)
+        };
         Ok((profile.rate_per_mille, bytes))
     };
     // A higher threshold, fewer spikes.

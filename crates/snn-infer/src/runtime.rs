@@ -34,6 +34,11 @@ pub trait NetworkRuntime {
     fn reset(&mut self);
     /// Spikes (or, for ReLU layers, active units) of each hidden layer at the last step.
     fn activity(&self, layer: usize) -> usize;
+    /// The neurons of a spiking layer (indices within it, ascending) that spiked at the
+    /// last step; empty for ReLU layers.
+    fn spiked(&self, _layer: usize) -> &[u16] {
+        &[]
+    }
 }
 
 /// A boxed runtime of any kind (host tools pick the runtime at run time).
@@ -51,9 +56,12 @@ impl<R: NetworkRuntime + ?Sized> NetworkRuntime for alloc::boxed::Box<R> {
     fn activity(&self, layer: usize) -> usize {
         (**self).activity(layer)
     }
+    fn spiked(&self, layer: usize) -> &[u16] {
+        (**self).spiked(layer)
+    }
 }
 
-fn scale_input<'b>(network: &Network<'_>, input: &Signals, scaled: &'b mut Signals) -> &'b [f32] {
+pub(crate) fn scale_input<'b>(network: &Network<'_>, input: &Signals, scaled: &'b mut Signals) -> &'b [f32] {
     let n = network.inputs();
     for ((s, x), c) in scaled[..n].iter_mut().zip(input).zip(network.input_scale) {
         *s = x * c;
@@ -136,7 +144,7 @@ fn add_rows_listed(acc: &mut [f32], active: &[u16], rows: &[f32]) {
     }
 }
 
-fn check_size(network: &Network<'_>, kind: NeuronKind, n: usize) -> Result<(), ArtifactError> {
+pub(crate) fn check_size(network: &Network<'_>, kind: NeuronKind, n: usize) -> Result<(), ArtifactError> {
     if network.kind != kind {
         return Err(ArtifactError::Malformed("network kind for this runtime"));
     }
@@ -146,15 +154,39 @@ fn check_size(network: &Network<'_>, kind: NeuronKind, n: usize) -> Result<(), A
     Ok(())
 }
 
+/// A number a spiking runtime keeps its neuron state in: `f32`, or `i32` for the
+/// fixed-point runtimes ([`crate::fixed`]).
+pub trait StateValue: Copy + core::fmt::Debug {
+    const ZERO: Self;
+    /// A spike in the dense runtime's spike array (1.0, or the mask −1).
+    const SPIKE: Self;
+}
+
+impl StateValue for f32 {
+    const ZERO: f32 = 0.0;
+    const SPIKE: f32 = 1.0;
+}
+
+impl StateValue for i32 {
+    const ZERO: i32 = 0;
+    const SPIKE: i32 = -1;
+}
+
 /// Where a spiking runtime keeps the state of its hidden neurons.
 pub trait LifStorage {
+    type Value: StateValue;
     /// Hidden neurons it holds.
     fn neurons(&self) -> usize;
-    /// `(current, voltage, spikes as 0.0/1.0, active indices)`, each `neurons()` long.
-    fn parts(&mut self) -> (&mut [f32], &mut [f32], &mut [f32], &mut [u16]);
+    /// `(current, voltage, spikes, active indices)`, each `neurons()` long. Spikes are
+    /// 0.0/1.0 in `f32` storage, 0/−1 masks in `i32` storage.
+    #[allow(clippy::type_complexity)]
+    fn parts(&mut self) -> (&mut [Self::Value], &mut [Self::Value], &mut [Self::Value], &mut [u16]);
     /// `(current, voltage)` after the last step: the current already leaked (`α·i`), the
     /// voltage after the reset (0 where the neuron spiked).
-    fn state(&self) -> (&[f32], &[f32]);
+    fn state(&self) -> (&[Self::Value], &[Self::Value]);
+    /// Per layer, from its first neuron's slot: the indices of the neurons that spiked at
+    /// the last step (the runtime knows how many).
+    fn active(&self) -> &[u16];
     /// Bytes of neuron state it holds (the RAM a layer's neurons take onboard).
     fn state_bytes(&mut self) -> usize {
         let (current, voltage, spikes, active) = self.parts();
@@ -165,72 +197,80 @@ pub trait LifStorage {
     }
 }
 
-/// Fixed-size LIF state for `N` hidden neurons (no allocation).
+/// Fixed-size LIF state for `N` hidden neurons (no allocation), in `V`.
 #[derive(Debug, Clone)]
-pub struct LifArrays<const N: usize> {
-    current: [f32; N],
-    voltage: [f32; N],
-    spikes: [f32; N],
+pub struct LifArrays<const N: usize, V = f32> {
+    current: [V; N],
+    voltage: [V; N],
+    spikes: [V; N],
     active: [u16; N],
 }
 
-impl<const N: usize> LifArrays<N> {
+impl<const N: usize, V: StateValue> LifArrays<N, V> {
     pub const fn new() -> Self {
-        LifArrays { current: [0.0; N], voltage: [0.0; N], spikes: [0.0; N], active: [0; N] }
+        LifArrays { current: [V::ZERO; N], voltage: [V::ZERO; N], spikes: [V::ZERO; N], active: [0; N] }
     }
 }
 
-impl<const N: usize> Default for LifArrays<N> {
+impl<const N: usize, V: StateValue> Default for LifArrays<N, V> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<const N: usize> LifStorage for LifArrays<N> {
+impl<const N: usize, V: StateValue> LifStorage for LifArrays<N, V> {
+    type Value = V;
     fn neurons(&self) -> usize {
         N
     }
-    fn parts(&mut self) -> (&mut [f32], &mut [f32], &mut [f32], &mut [u16]) {
+    fn parts(&mut self) -> (&mut [V], &mut [V], &mut [V], &mut [u16]) {
         (&mut self.current, &mut self.voltage, &mut self.spikes, &mut self.active)
     }
-    fn state(&self) -> (&[f32], &[f32]) {
+    fn state(&self) -> (&[V], &[V]) {
         (&self.current, &self.voltage)
+    }
+    fn active(&self) -> &[u16] {
+        &self.active
     }
 }
 
-/// Heap-allocated LIF state (host tools).
+/// Heap-allocated LIF state (host tools), in `V`.
 #[cfg(feature = "alloc")]
 #[derive(Debug, Clone)]
-pub struct LifVecs {
-    current: alloc::vec::Vec<f32>,
-    voltage: alloc::vec::Vec<f32>,
-    spikes: alloc::vec::Vec<f32>,
+pub struct LifVecs<V = f32> {
+    current: alloc::vec::Vec<V>,
+    voltage: alloc::vec::Vec<V>,
+    spikes: alloc::vec::Vec<V>,
     active: alloc::vec::Vec<u16>,
 }
 
 #[cfg(feature = "alloc")]
-impl LifVecs {
+impl<V: StateValue> LifVecs<V> {
     pub fn new(neurons: usize) -> Self {
         use alloc::vec;
         LifVecs {
-            current: vec![0.0; neurons],
-            voltage: vec![0.0; neurons],
-            spikes: vec![0.0; neurons],
+            current: vec![V::ZERO; neurons],
+            voltage: vec![V::ZERO; neurons],
+            spikes: vec![V::ZERO; neurons],
             active: vec![0; neurons],
         }
     }
 }
 
 #[cfg(feature = "alloc")]
-impl LifStorage for LifVecs {
+impl<V: StateValue> LifStorage for LifVecs<V> {
+    type Value = V;
     fn neurons(&self) -> usize {
         self.current.len()
     }
-    fn parts(&mut self) -> (&mut [f32], &mut [f32], &mut [f32], &mut [u16]) {
+    fn parts(&mut self) -> (&mut [V], &mut [V], &mut [V], &mut [u16]) {
         (&mut self.current, &mut self.voltage, &mut self.spikes, &mut self.active)
     }
-    fn state(&self) -> (&[f32], &[f32]) {
+    fn state(&self) -> (&[V], &[V]) {
         (&self.current, &self.voltage)
+    }
+    fn active(&self) -> &[u16] {
+        &self.active
     }
 }
 
@@ -286,7 +326,7 @@ fn fire<const EVENT: bool>(
 }
 
 /// One step of a spiking network; `EVENT` picks the event-driven projections.
-fn spiking_step<const EVENT: bool, S: LifStorage>(
+fn spiking_step<const EVENT: bool, S: LifStorage<Value = f32>>(
     network: &Network<'_>,
     storage: &mut S,
     active_len: &mut [usize; MAX_LAYERS],
@@ -342,31 +382,37 @@ fn spiking_step<const EVENT: bool, S: LifStorage>(
     unscale_output(network, y);
 }
 
-fn reset_lif<S: LifStorage>(storage: &mut S, active_len: &mut [usize; MAX_LAYERS]) {
+pub(crate) fn reset_lif<S: LifStorage>(storage: &mut S, active_len: &mut [usize; MAX_LAYERS]) {
     let (current, voltage, spikes, active) = storage.parts();
-    current.fill(0.0);
-    voltage.fill(0.0);
-    spikes.fill(0.0);
+    current.fill(StateValue::ZERO);
+    voltage.fill(StateValue::ZERO);
+    spikes.fill(StateValue::ZERO);
     active.fill(0);
     *active_len = [0; MAX_LAYERS];
 }
 
+/// A spiking runtime type: `$step` (`fn(network, storage, active_len, input, output)`) on
+/// `$kind` networks, its neuron state in `LifStorage<Value = $value>`.
 macro_rules! spiking_runtime {
-    ($(#[$doc:meta])* $name:ident, $event:literal) => {
+    ($(#[$doc:meta])* $name:ident, $kind:expr, $value:ty, $step:expr) => {
         $(#[$doc])*
         #[derive(Debug, Clone)]
         pub struct $name<'a, S> {
-            network: Network<'a>,
+            network: $crate::artifact::Network<'a>,
             storage: S,
-            active_len: [usize; MAX_LAYERS],
+            active_len: [usize; $crate::artifact::MAX_LAYERS],
         }
 
-        impl<'a, S: LifStorage> $name<'a, S> {
-            /// Fails if `network` is not spiking or `storage` does not hold its hidden neurons.
-            pub fn new(network: Network<'a>, mut storage: S) -> Result<Self, ArtifactError> {
-                check_size(&network, NeuronKind::Spiking, storage.neurons())?;
-                let mut active_len = [0; MAX_LAYERS];
-                reset_lif(&mut storage, &mut active_len);
+        impl<'a, S: $crate::runtime::LifStorage<Value = $value>> $name<'a, S> {
+            /// Fails if `network` is not of this runtime's kind or `storage` does not hold its
+            /// hidden neurons.
+            pub fn new(
+                network: $crate::artifact::Network<'a>,
+                mut storage: S,
+            ) -> Result<Self, $crate::artifact::ArtifactError> {
+                $crate::runtime::check_size(&network, $kind, storage.neurons())?;
+                let mut active_len = [0; $crate::artifact::MAX_LAYERS];
+                $crate::runtime::reset_lif(&mut storage, &mut active_len);
                 Ok($name { network, storage, active_len })
             }
 
@@ -374,39 +420,73 @@ macro_rules! spiking_runtime {
             pub fn storage(&self) -> &S {
                 &self.storage
             }
+
+            /// Sets the state after a step, as [`LifStorage::state`] and `spiked` report it:
+            /// every hidden neuron's current and voltage, and per layer the neurons that
+            /// spiked (ascending). Host tools step a runtime from another's state with it;
+            /// a length or index that does not fit leaves the rest of the state as it was.
+            pub fn load_state(&mut self, current: &[$value], voltage: &[$value], spiked: &[&[u16]]) {
+                let (c, v, spikes, active) = self.storage.parts();
+                c.iter_mut().zip(current).for_each(|(to, from)| *to = *from);
+                v.iter_mut().zip(voltage).for_each(|(to, from)| *to = *from);
+                spikes.fill(<$value as $crate::runtime::StateValue>::ZERO);
+                let mut base = 0;
+                for (index, layer) in self.network.layers().iter().enumerate() {
+                    let listed = spiked.get(index).copied().unwrap_or(&[]);
+                    let mut count = 0;
+                    for &k in listed.iter().filter(|&&k| (k as usize) < layer.neurons) {
+                        spikes[base + k as usize] = <$value as $crate::runtime::StateValue>::SPIKE;
+                        active[base + count] = k;
+                        count += 1;
+                    }
+                    self.active_len[index] = count;
+                    base += layer.neurons;
+                }
+            }
         }
 
-        impl<S: LifStorage> NetworkRuntime for $name<'_, S> {
-            fn step(&mut self, input: &Signals, output: &mut Signals) {
-                spiking_step::<$event, S>(&self.network, &mut self.storage, &mut self.active_len, input, output);
+        impl<S: $crate::runtime::LifStorage<Value = $value>> $crate::runtime::NetworkRuntime for $name<'_, S> {
+            fn step(&mut self, input: &$crate::runtime::Signals, output: &mut $crate::runtime::Signals) {
+                $step(&self.network, &mut self.storage, &mut self.active_len, input, output);
             }
 
-            fn network(&self) -> &Network<'_> {
+            fn network(&self) -> &$crate::artifact::Network<'_> {
                 &self.network
             }
 
             fn reset(&mut self) {
-                reset_lif(&mut self.storage, &mut self.active_len);
+                $crate::runtime::reset_lif(&mut self.storage, &mut self.active_len);
             }
 
             fn activity(&self, layer: usize) -> usize {
                 self.active_len.get(layer).copied().unwrap_or(0)
             }
+
+            fn spiked(&self, layer: usize) -> &[u16] {
+                let base: usize = self.network.layers().iter().take(layer).map(|l| l.neurons).sum();
+                let count = self.active_len.get(layer).copied().unwrap_or(0);
+                self.storage.active().get(base..base + count).unwrap_or(&[])
+            }
         }
     };
 }
+pub(crate) use spiking_runtime;
 
 spiking_runtime!(
     /// The dense SNN runtime: every weight every step.
     DenseSnn,
-    false
+    NeuronKind::Spiking,
+    f32,
+    spiking_step::<false, S>
 );
 
 spiking_runtime!(
     /// The event-driven SNN runtime: spike-driven projections add only the weight rows of
     /// the neurons that spiked.
     EventSnn,
-    true
+    NeuronKind::Spiking,
+    f32,
+    spiking_step::<true, S>
 );
 
 /// Where the ANN runtime keeps its hidden values: `(hidden, pre-activations)`.
@@ -552,7 +632,7 @@ impl<S: AnnStorage> NetworkRuntime for DenseAnn<'_, S> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use alloc::vec;
     use alloc::vec::Vec;
 
@@ -562,7 +642,7 @@ mod tests {
     use crate::onboard::tests::airpulse;
 
     /// One input → 2 recurrent LIF neurons → 1 output, every constant by hand.
-    fn tiny(kind: NeuronKind) -> NetworkSpec {
+    pub(crate) fn tiny(kind: NeuronKind) -> NetworkSpec {
         let spiking = kind == NeuronKind::Spiking;
         NetworkSpec {
             kind,
@@ -605,13 +685,15 @@ mod tests {
         // Input 1.2 → scaled 0.6 each step. Neuron 0: i = 0.6, 0.9, 1.05; v = 0.6, 1.2 → spike,
         // 1.05 → spike. Neuron 1 (input 0.3): i = 0.3, 0.45, 0.525 + 0.8 (s0 of step 1)
         // = 1.325; v = 0.3, 0.6, 1.625 → spike at step 2. Output (1·s0 + 3·s1) / 2.
-        let expected = [0.0, 0.5, 2.0];
-        for want in expected {
+        let expected = [(0.0, &[][..]), (0.5, &[0]), (2.0, &[0, 1])];
+        for (want, spiked) in expected {
             let (mut a, mut b) = ([0.0_f32; MAX_IO], [0.0_f32; MAX_IO]);
             dense.step(&signals(&[1.2]), &mut a);
             event.step(&signals(&[1.2]), &mut b);
             assert_eq!(a, b);
             assert!((a[0] - want).abs() < 1e-6, "{} vs {want}", a[0]);
+            assert_eq!((dense.spiked(0), event.spiked(0)), (spiked, spiked));
+            assert_eq!(event.spiked(1), &[] as &[u16], "no second layer");
         }
         assert_eq!((event.activity(0), dense.activity(0)), (2, 2));
         dense.reset();
@@ -731,8 +813,9 @@ mod tests {
 
     #[test]
     fn state_bytes_are_the_fixed_size_storage() {
-        assert_eq!(LifArrays::<150>::new().state_bytes(), core::mem::size_of::<LifArrays<150>>());
-        assert_eq!(LifVecs::new(150).state_bytes(), core::mem::size_of::<LifArrays<150>>());
+        assert_eq!(LifArrays::<150, f32>::new().state_bytes(), core::mem::size_of::<LifArrays<150>>());
+        assert_eq!(LifVecs::<f32>::new(150).state_bytes(), core::mem::size_of::<LifArrays<150>>());
+        assert_eq!(LifVecs::<i32>::new(150).state_bytes(), core::mem::size_of::<LifArrays<150, i32>>());
         assert_eq!(AnnArrays::<130>::new().state_bytes(), core::mem::size_of::<AnnArrays<130>>());
         assert_eq!(AnnVecs::new(130).state_bytes(), core::mem::size_of::<AnnArrays<130>>());
     }

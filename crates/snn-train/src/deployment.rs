@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use snn_infer::artifact::{Artifact, ArtifactBuf, ArtifactError, NeuronKind};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
+use snn_infer::fixed::FixedEventSnn;
 use snn_infer::runtime::{AnnVecs, DenseAnn, EventSnn, LifVecs, NetworkRuntime};
 
 use crate::error::{Error, Result};
@@ -44,9 +45,14 @@ impl Deployed {
         self.buffer.parse().map_err(|e| Error::file(&self.path, e.to_string()))
     }
 
-    /// Spiking networks (else ReLU).
+    /// The kind of its networks (both are of one kind).
+    pub fn kind(&self) -> Option<NeuronKind> {
+        self.artifact().ok().and_then(|a| a.estimator()).map(|e| e.kind)
+    }
+
+    /// Spiking networks, `f32` or fixed-point (else ReLU).
     pub fn spiking(&self) -> bool {
-        self.artifact().ok().and_then(|a| a.estimator()).is_some_and(|e| e.kind == NeuronKind::Spiking)
+        self.kind().is_some_and(NeuronKind::is_spiking)
     }
 
     /// A fresh cascade as it flies (see [`onboard_cascade`]).
@@ -56,7 +62,7 @@ impl Deployed {
 }
 
 /// The cascade of an artifact as it flies: its onboard configuration, event-driven runtimes
-/// for spiking networks, the dense ANN runtime for ReLU ones. `origin` names the artifact in
+/// for spiking networks (`f32` or fixed-point), the dense ANN runtime for ReLU ones. `origin` names the artifact in
 /// errors.
 pub fn onboard_cascade<'a>(artifact: &Artifact<'a>, origin: &Path) -> Result<HostCascade<'a>> {
     let bad = |e: ArtifactError| Error::file(origin, e.to_string());
@@ -70,6 +76,7 @@ pub fn onboard_cascade<'a>(artifact: &Artifact<'a>, origin: &Path) -> Result<Hos
         let n = snn_infer::artifact::Network::hidden_neurons(&network);
         Ok(match network.kind {
             NeuronKind::Spiking => Box::new(EventSnn::new(network, LifVecs::new(n)).map_err(bad)?),
+            NeuronKind::FixedSpiking => Box::new(FixedEventSnn::new(network, LifVecs::new(n)).map_err(bad)?),
             NeuronKind::Relu => Box::new(DenseAnn::new(network, AnnVecs::new(n)).map_err(bad)?),
         })
     };

@@ -22,8 +22,9 @@ use datagen::log::{Column, FlightLog};
 use snn_infer::artifact::{self, ArtifactBuf, LayerSpec, MAX_IO, NetworkSpec};
 use snn_infer::cascade::Source;
 use snn_infer::channel::Channel;
+use snn_infer::fixed::{FixedDenseSnn, FixedEventSnn};
 use snn_infer::flight::{Estimate, References};
-use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifVecs, NetworkRuntime};
+use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifStorage, LifVecs, NetworkRuntime};
 use snn_infer::stack::StackConfig;
 use snn_infer::yaw::YawIntegrator;
 
@@ -32,6 +33,7 @@ use crate::deployment::onboard_cascade;
 use crate::error::{Error, Result};
 use crate::kernel::transpose;
 use crate::model::{HiddenLayer, Network, NeuronKind};
+use crate::quantize::Width;
 
 /// Minimum length of the parity flight.
 pub const PARITY_STEPS: usize = 2500;
@@ -143,6 +145,20 @@ pub struct Trace {
     pub input_count: usize,
     pub output_count: usize,
     pub layers: usize,
+    /// Per step, per hidden neuron (layers in order): whether it spiked (or, for ReLU,
+    /// was active), `[steps][hidden neurons]`.
+    pub fired: Vec<bool>,
+    /// Hidden neurons per layer.
+    pub layer_sizes: Vec<usize>,
+}
+
+impl Trace {
+    /// Whether each neuron of `layer` fired at `step`.
+    fn fired(&self, step: usize, layer: usize) -> &[bool] {
+        let hidden: usize = self.layer_sizes.iter().sum();
+        let base = step * hidden + self.layer_sizes[..layer].iter().sum::<usize>();
+        &self.fired[base..base + self.layer_sizes[layer]]
+    }
 }
 
 /// Runs the Burn model over `inputs` (`[steps][inputs]`, physical) as one sequence.
@@ -157,14 +173,17 @@ fn burn_trace(resolved: &Resolved, model: &Network, inputs: Vec<f32>, steps: usi
         host(forward.output).iter().enumerate().map(|(k, y)| y / data.target_scale[k % no]).collect();
     let layers = forward.hidden.len();
     let hidden: Vec<Vec<f32>> = forward.hidden.into_iter().map(host).collect();
+    let layer_sizes: Vec<usize> = hidden.iter().map(|h| h.len() / steps).collect();
     let mut activity = vec![0u32; steps * layers];
-    for (l, h) in hidden.iter().enumerate() {
-        let n = h.len() / steps;
-        for t in 0..steps {
-            activity[t * layers + l] = h[t * n..(t + 1) * n].iter().filter(|v| **v > 0.0).count() as u32;
+    let mut fired = Vec::with_capacity(steps * layer_sizes.iter().sum::<usize>());
+    for t in 0..steps {
+        for (l, (h, n)) in hidden.iter().zip(&layer_sizes).enumerate() {
+            let row = &h[t * n..(t + 1) * n];
+            activity[t * layers + l] = row.iter().filter(|v| **v > 0.0).count() as u32;
+            fired.extend(row.iter().map(|v| *v > 0.0));
         }
     }
-    Trace { inputs, outputs, activity, input_count: ni, output_count: no, layers }
+    Trace { inputs, outputs, activity, input_count: ni, output_count: no, layers, fired, layer_sizes }
 }
 
 /// The parity vector: the estimator and (optionally) the controller over one flight.
@@ -265,12 +284,153 @@ pub struct RuntimeParity {
     /// spiking network of the row; `None` for ReLU networks (no spikes to compare).
     pub spike_mismatch_steps: Option<usize>,
     pub steps: usize,
+    /// For a fixed-point runtime: how closely it follows the trained network, which it
+    /// cannot match exactly (checked instead of the exact criteria above).
+    pub quantized: Option<QuantizedAgreement>,
+}
+
+/// How closely a fixed-point runtime follows the trained `f32` network over the parity flight.
+///
+/// Free-running, the two drift apart whatever the precision: the trained networks amplify
+/// any perturbation of their inputs (rounding the inputs of the `f32` estimator alone to
+/// 2⁻¹⁴, below the IMU's own resolution, moves its outputs by ~4° RMS over the flight), so
+/// free-running figures measure the network's sensitivity more than the quantisation. The
+/// check is therefore one step at a time: before each step the fixed-point runtime is given
+/// the trained network's state, rounded to its format, and one step of each is compared —
+/// the error quantisation adds per step, which a closed loop then has to live with (the
+/// pipeline measures that, closed loop).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QuantizedAgreement {
+    /// One step at a time from the trained state; `None` for the cascade end to end (its
+    /// state includes the yaw integrator's and the failsafe's).
+    pub one_step: Option<Closeness>,
+    /// Over the whole flight from the initial state.
+    pub free_running: Closeness,
+    /// The largest one-step RMS error that passes, physical units.
+    pub tolerance: f32,
+}
+
+/// Agreement of a fixed-point runtime's spikes and outputs with the trained network's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Closeness {
+    /// Share of neuron-steps whose spike (or silence) is the trained network's.
+    pub spike_agreement: f64,
+    /// Largest and root-mean-square output difference over steps and outputs, physical
+    /// units (°, °/s).
+    pub max_error: f32,
+    pub rms_error: f32,
+}
+
+/// Least share of neuron-steps on which a fixed-point runtime must spike as the trained
+/// network does, one step at a time.
+pub const SPIKE_AGREEMENT: f64 = 0.99;
+
+/// Largest one-step RMS output difference of a fixed-point estimator from the trained one
+/// (°, °/s).
+pub const QUANTIZED_ESTIMATOR_TOLERANCE: f32 = 0.5;
+
+/// Largest one-step RMS output difference of a fixed-point controller from the trained one
+/// (°).
+pub const QUANTIZED_CONTROLLER_TOLERANCE: f32 = 0.2;
+
+impl QuantizedAgreement {
+    /// On the RMS: a spike that differs moves an output by one readout weight for a step,
+    /// which a largest-difference criterion would count as a failure however rare.
+    pub fn passes(&self) -> bool {
+        self.one_step.is_none_or(|c| c.spike_agreement >= SPIKE_AGREEMENT && c.rms_error <= self.tolerance)
+    }
 }
 
 impl RuntimeParity {
     pub fn passes(&self) -> bool {
-        self.max_error_scaled <= PARITY_TOLERANCE && self.spike_mismatch_steps.unwrap_or(0) == 0
+        match &self.quantized {
+            Some(q) => q.passes(),
+            None => self.max_error_scaled <= PARITY_TOLERANCE && self.spike_mismatch_steps.unwrap_or(0) == 0,
+        }
     }
+}
+
+/// Running sums of a quantised runtime's agreement with the trained network.
+#[derive(Debug, Default)]
+struct Agreement {
+    neuron_steps: usize,
+    agreeing: usize,
+    max_error: f32,
+    square_sum: f64,
+    outputs: usize,
+}
+
+impl Agreement {
+    /// One layer's spikes (`spiked`, indices) against the trained network's (`expected`).
+    fn layer(&mut self, expected: &[bool], spiked: &[u16]) {
+        // Spiked where the trained network did not, and the reverse.
+        let extra = spiked.iter().filter(|&&k| expected.get(k as usize) != Some(&true)).count();
+        let missed = expected.iter().filter(|f| **f).count() - (spiked.len() - extra);
+        self.neuron_steps += expected.len();
+        self.agreeing += expected.len().saturating_sub(extra + missed);
+    }
+
+    /// One step's spikes of `runtime` against the trace's.
+    fn spikes(&mut self, runtime: &dyn NetworkRuntime, trace: &Trace, step: usize) {
+        for layer in 0..trace.layers {
+            self.layer(trace.fired(step, layer), runtime.spiked(layer));
+        }
+    }
+
+    fn output(&mut self, value: f32, expected: f32) {
+        let error = (value - expected).abs();
+        self.max_error = worse_error(self.max_error, error);
+        self.square_sum += f64::from(error) * f64::from(error);
+        self.outputs += 1;
+    }
+
+    fn finish(&self) -> Closeness {
+        Closeness {
+            spike_agreement: self.agreeing as f64 / self.neuron_steps.max(1) as f64,
+            max_error: self.max_error,
+            rms_error: (self.square_sum / self.outputs.max(1) as f64).sqrt() as f32,
+        }
+    }
+}
+
+/// A trained-network state value in a fixed-point layer's unit `2^-frac_bits`, rounded and
+/// saturated as the runtime saturates.
+fn to_fixed(value: f32, frac_bits: i32) -> i32 {
+    (f64::from(value) * 2f64.powi(frac_bits)).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+}
+
+/// The fixed-point network `fixed` one step at a time from the state of its trained twin
+/// `trained`, over the trace's inputs (see [`QuantizedAgreement`]).
+fn one_step(fixed: artifact::Network<'_>, trained: artifact::Network<'_>, trace: &Trace) -> Result<Closeness> {
+    let bad = |e: artifact::ArtifactError| Error::file(Path::new("artifact"), e.to_string());
+    let n = fixed.hidden_neurons();
+    let mut reference = EventSnn::new(trained, LifVecs::new(n)).map_err(bad)?;
+    let mut quantized = FixedEventSnn::new(fixed, LifVecs::new(n)).map_err(bad)?;
+    let units: Vec<i32> =
+        fixed.layers().iter().flat_map(|l| std::iter::repeat_n(l.fixed.state_frac_bits, l.neurons)).collect();
+    let layers = fixed.layers().len();
+    let mut agreement = Agreement::default();
+    let (mut expected, mut output) = ([0.0_f32; MAX_IO], [0.0_f32; MAX_IO]);
+    for k in 0..trace.inputs.len() / trace.input_count {
+        let (current, voltage) = reference.storage().state();
+        let current: Vec<i32> = current.iter().zip(&units).map(|(x, f)| to_fixed(*x, *f)).collect();
+        let voltage: Vec<i32> = voltage.iter().zip(&units).map(|(x, f)| to_fixed(*x, *f)).collect();
+        let spiked: Vec<Vec<u16>> = (0..layers).map(|l| reference.spiked(l).to_vec()).collect();
+        let spiked: Vec<&[u16]> = spiked.iter().map(Vec::as_slice).collect();
+        quantized.load_state(&current, &voltage, &spiked);
+        let input = signals(&trace.inputs[k * trace.input_count..(k + 1) * trace.input_count]);
+        reference.step(&input, &mut expected);
+        quantized.step(&input, &mut output);
+        for (y, e) in output.iter().zip(&expected).take(trace.output_count) {
+            agreement.output(*y, *e);
+        }
+        for (l, layer) in fixed.layers().iter().enumerate() {
+            let mut fired = vec![false; layer.neurons];
+            reference.spiked(l).iter().for_each(|&i| fired[i as usize] = true);
+            agreement.layer(&fired, quantized.spiked(l));
+        }
+    }
+    Ok(agreement.finish())
 }
 
 /// `values` in the first entries of a signal array.
@@ -286,67 +446,125 @@ fn activity_differs(runtime: &dyn NetworkRuntime, trace: &Trace, step: usize) ->
     counts.iter().enumerate().any(|(l, &n)| runtime.activity(l) as u32 != n)
 }
 
+/// The tolerance a fixed-point network is held to (physical units).
+fn quantized_tolerance(network: &str) -> f32 {
+    if network == "estimator" { QUANTIZED_ESTIMATOR_TOLERANCE } else { QUANTIZED_CONTROLLER_TOLERANCE }
+}
+
+/// Replays one network's trace through `runtime`.
 fn replay(
     runtime: &mut dyn NetworkRuntime,
     trace: &Trace,
-    output_scale: &[f32],
-    spiking: bool,
-) -> (f32, Option<usize>) {
+    network: &'static str,
+    runtime_name: &'static str,
+) -> RuntimeParity {
+    let kind = runtime.network().kind;
+    let output_scale = runtime.network().output_scale.to_vec();
     let steps = trace.inputs.len() / trace.input_count;
-    let (mut worst, mut mismatches) = (0.0_f32, 0);
+    let (mut worst, mut mismatches, mut agreement) = (0.0_f32, 0, Agreement::default());
     let mut output = [0.0_f32; MAX_IO];
     for k in 0..steps {
         runtime.step(&signals(&trace.inputs[k * trace.input_count..(k + 1) * trace.input_count]), &mut output);
         let expected = &trace.outputs[k * trace.output_count..(k + 1) * trace.output_count];
-        for ((y, e), c) in output.iter().zip(expected).zip(output_scale) {
+        for ((y, e), c) in output.iter().zip(expected).zip(&output_scale) {
             worst = worse_error(worst, ((y - e) * c).abs());
+            agreement.output(*y, *e);
         }
         mismatches += usize::from(activity_differs(runtime, trace, k));
+        agreement.spikes(runtime, trace, k);
     }
-    (worst, spiking.then_some(mismatches))
+    RuntimeParity {
+        runtime: runtime_name,
+        network,
+        max_error_scaled: worst,
+        spike_mismatch_steps: kind.is_spiking().then_some(mismatches),
+        steps,
+        quantized: (kind == artifact::NeuronKind::FixedSpiking).then(|| QuantizedAgreement {
+            one_step: None,
+            free_running: agreement.finish(),
+            tolerance: quantized_tolerance(network),
+        }),
+    }
+}
+
+/// What [`check_parity`] found, and what the onboard cascade commanded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParityCheck {
+    pub results: Vec<RuntimeParity>,
+    /// The onboard cascade's controller outputs over the flight, `[steps][outputs]`
+    /// physical (NaN where it commanded nothing); empty without a controller.
+    pub cascade_outputs: Vec<f32>,
 }
 
 /// Replays the parity vector through every runtime of every network in the artifact, and
-/// through the onboard cascade end to end (as firmware builds it from the artifact).
-pub fn check_parity(artifact_bytes: &[u8], parity: &Parity, log: &FlightLog) -> Result<Vec<RuntimeParity>> {
+/// through the onboard cascade end to end (as firmware builds it from the artifact). `f32`
+/// runtimes must match the trained network exactly (within [`PARITY_TOLERANCE`], the same
+/// spike counts); fixed-point ones closely ([`QuantizedAgreement`]), one step at a time from
+/// the state of their `f32` twins in `trained_bytes` (the same networks' `f32` artifact).
+pub fn check_parity(
+    artifact_bytes: &[u8],
+    parity: &Parity,
+    log: &FlightLog,
+    trained_bytes: Option<&[u8]>,
+) -> Result<ParityCheck> {
     // Parse from a 4-byte aligned copy, as firmware reads an aligned `include_bytes!`.
     let buffer = ArtifactBuf::new(artifact_bytes);
     let bad = |e: artifact::ArtifactError| Error::file(Path::new("artifact"), e.to_string());
     let artifact = buffer.parse().map_err(bad)?;
-    let mut report = Vec::new();
+    let trained_buffer = trained_bytes.map(ArtifactBuf::new);
+    let trained = trained_buffer.as_ref().map(ArtifactBuf::parse).transpose().map_err(bad)?;
+    let mut results = Vec::new();
     let networks = [
-        ("estimator", artifact.estimator(), Some(&parity.estimator)),
-        ("controller", artifact.controller(), parity.controller.as_ref()),
+        ("estimator", artifact.estimator(), trained.as_ref().and_then(|t| t.estimator()), Some(&parity.estimator)),
+        (
+            "controller",
+            artifact.controller(),
+            trained.as_ref().and_then(|t| t.controller()),
+            parity.controller.as_ref(),
+        ),
     ];
-    for (name, network, trace) in networks {
+    for (name, network, twin, trace) in networks {
         let (Some(network), Some(trace)) = (network, trace) else { continue };
+        // A fixed-point network is checked one step at a time from its trained twin's state.
+        let one_step = match (network.kind, twin) {
+            (artifact::NeuronKind::FixedSpiking, Some(twin)) => Some(one_step(network, twin, trace)?),
+            (artifact::NeuronKind::FixedSpiking, None) => {
+                return Err(Error::file(
+                    Path::new("artifact"),
+                    "a fixed-point network is checked against its f32 twin",
+                ));
+            }
+            _ => None,
+        };
         let n = network.hidden_neurons();
         let runtimes: Vec<(&'static str, Box<dyn NetworkRuntime + '_>)> = match network.kind {
             artifact::NeuronKind::Spiking => vec![
                 ("dense SNN", Box::new(DenseSnn::new(network, LifVecs::new(n)).map_err(bad)?)),
                 ("event-driven SNN", Box::new(EventSnn::new(network, LifVecs::new(n)).map_err(bad)?)),
             ],
+            artifact::NeuronKind::FixedSpiking => vec![
+                ("fixed dense SNN", Box::new(FixedDenseSnn::new(network, LifVecs::new(n)).map_err(bad)?)),
+                ("fixed event-driven SNN", Box::new(FixedEventSnn::new(network, LifVecs::new(n)).map_err(bad)?)),
+            ],
             artifact::NeuronKind::Relu => {
                 vec![("dense ANN", Box::new(DenseAnn::new(network, AnnVecs::new(n)).map_err(bad)?))]
             }
         };
         for (runtime_name, mut runtime) in runtimes {
-            let (max_error_scaled, spike_mismatch_steps) =
-                replay(runtime.as_mut(), trace, network.output_scale, network.kind == artifact::NeuronKind::Spiking);
-            report.push(RuntimeParity {
-                runtime: runtime_name,
-                network: name,
-                max_error_scaled,
-                spike_mismatch_steps,
-                steps: parity.steps,
-            });
+            let mut result = replay(runtime.as_mut(), trace, name, runtime_name);
+            // The dense runtime computes the event-driven one's bits (tested): one figure.
+            if let Some(q) = &mut result.quantized {
+                q.one_step = one_step;
+            }
+            results.push(result);
         }
     }
     // End to end: the onboard cascade (event-driven, or ANN) against the Burn cascade, its
-    // controller outputs and both networks' spike counts.
+    // controller outputs and both networks' spikes.
+    let mut cascade_outputs = Vec::new();
     if let (Some(controller), Some(trace)) = (artifact.controller(), &parity.controller) {
         let mut cascade = onboard_cascade(&artifact, Path::new("artifact"))?;
-        let (mut worst, mut mismatches) = (0.0_f32, 0);
+        let (mut worst, mut mismatches, mut agreement) = (0.0_f32, 0, Agreement::default());
         for k in 0..log.len() {
             let output = cascade.step(&log.imu(k), &log.references(k));
             let expected = &trace.outputs[k * trace.output_count..(k + 1) * trace.output_count];
@@ -354,20 +572,29 @@ pub fn check_parity(artifact_bytes: &[u8], parity: &Parity, log: &FlightLog) -> 
                 let channel = controller.output_channels()[o];
                 let y = output.decision.command.and_then(|command| command.output(channel)).unwrap_or(f32::NAN);
                 worst = worse_error(worst, ((y - e) * c).abs());
+                agreement.output(y, *e);
+                cascade_outputs.push(y);
             }
-            let differs = activity_differs(cascade.estimator.runtime().as_ref(), &parity.estimator, k)
-                || activity_differs(cascade.controller.runtime().as_ref(), trace, k);
+            let (estimator, controller) = (cascade.estimator.runtime().as_ref(), cascade.controller.runtime().as_ref());
+            let differs = activity_differs(estimator, &parity.estimator, k) || activity_differs(controller, trace, k);
             mismatches += usize::from(differs);
+            agreement.spikes(estimator, &parity.estimator, k);
+            agreement.spikes(controller, trace, k);
         }
-        report.push(RuntimeParity {
+        results.push(RuntimeParity {
             runtime: "onboard cascade",
             network: "end to end",
             max_error_scaled: worst,
-            spike_mismatch_steps: (controller.kind == artifact::NeuronKind::Spiking).then_some(mismatches),
+            spike_mismatch_steps: controller.kind.is_spiking().then_some(mismatches),
             steps: parity.steps,
+            quantized: (controller.kind == artifact::NeuronKind::FixedSpiking).then(|| QuantizedAgreement {
+                one_step: None,
+                free_running: agreement.finish(),
+                tolerance: QUANTIZED_CONTROLLER_TOLERANCE,
+            }),
         });
     }
-    Ok(report)
+    Ok(ParityCheck { results, cascade_outputs })
 }
 
 /// The parity file next to an artifact.
@@ -382,8 +609,11 @@ pub fn flight_path(artifact: &Path) -> PathBuf {
     artifact.with_extension("flight")
 }
 
-/// Writes the parity flight of a cascade's parity vector.
-pub fn write_flight(path: &Path, parity: &Parity, controller: &Trace, log: &FlightLog) -> Result<()> {
+/// Writes the parity flight of a cascade's parity vector; `expected` (`[steps][outputs]`)
+/// are the outputs a target must reproduce: the trained controller's for an `f32` cascade,
+/// the host's fixed-point cascade's for a quantised one (which the trained network only
+/// approximates, and which a target must compute exactly).
+pub fn write_flight(path: &Path, parity: &Parity, controller: &Trace, log: &FlightLog, expected: &[f32]) -> Result<()> {
     let (ni, no) = (controller.input_count, controller.output_count);
     let mut bytes = Vec::with_capacity(parity.steps * (8 + ni + no) * 4);
     for k in 0..parity.steps {
@@ -395,7 +625,7 @@ pub fn write_flight(path: &Path, parity: &Parity, controller: &Trace, log: &Flig
             .copied()
             .chain([references.pitch_deg.unwrap_or(f32::NAN), references.yaw_deg.unwrap_or(f32::NAN)])
             .chain(controller.inputs[k * ni..(k + 1) * ni].iter().copied())
-            .chain(controller.outputs[k * no..(k + 1) * no].iter().copied());
+            .chain(expected[k * no..(k + 1) * no].iter().copied());
         bytes.extend(row.flat_map(f32::to_le_bytes));
     }
     write_atomically(path, |w| w.write_all(&bytes).map_err(|e| Error::io(path, e)))
@@ -407,6 +637,10 @@ pub struct ExportReport {
     pub artifact: PathBuf,
     pub parity: PathBuf,
     pub artifact_bytes: usize,
+    /// The same networks' artifact at `f32` (its size beside a quantised one's).
+    pub f32_artifact_bytes: usize,
+    /// Weight width of a quantised export.
+    pub quantized: Option<Width>,
     pub flight: String,
     pub results: Vec<RuntimeParity>,
 }
@@ -448,7 +682,9 @@ fn default_flight(configs: &[&Resolved]) -> Result<(String, FlightLog)> {
 /// Exports the trained estimator (and controller) of the configs' runs, with `stack`'s
 /// onboard configuration, and checks every runtime against the parity vector; only when all
 /// pass are the artifact (`out`), the parity vector and the parity flight written (see the
-/// module docs). The report says whether they passed.
+/// module docs). With `quantize`, the artifact holds the networks in fixed point
+/// ([`crate::quantize`]): the `f32` export is checked first (exactly), then the fixed-point
+/// runtimes against the same trained outputs. The report says whether they passed.
 pub fn export(
     estimator: &Resolved,
     controller: Option<&Resolved>,
@@ -456,6 +692,7 @@ pub fn export(
     out: &Path,
     flight: Option<&Path>,
     stack: &StackConfig,
+    quantize: Option<Width>,
 ) -> Result<ExportReport> {
     let load = |r: &Resolved| {
         crate::train::load_weights(
@@ -475,7 +712,20 @@ pub fn export(
     if let (Some(c), Some(m)) = (controller, &controller_model) {
         specs.push(network_spec(c, m)?);
     }
-    let bytes = artifact::build(&stack.onboard(), &specs);
+    let f32_bytes = artifact::build(&stack.onboard(), &specs);
+    let fixed_bytes = match quantize {
+        Some(width) => {
+            let mut fixed = Vec::with_capacity(specs.len());
+            for (spec, config) in specs.iter().zip(std::iter::once(estimator).chain(controller)) {
+                let quantized = crate::quantize::quantize(spec, width).map_err(|e| {
+                    Error::key(&config.path, "model", format!("cannot be quantised to {}: {e}", width.name()))
+                })?;
+                fixed.push(quantized);
+            }
+            Some(artifact::build(&stack.onboard(), &fixed))
+        }
+        None => None,
+    };
     let configs: Vec<&Resolved> = std::iter::once(estimator).chain(controller).collect();
     let (flight_name, log) = match flight {
         Some(path) => (path.display().to_string(), FlightLog::read(path)?),
@@ -493,13 +743,21 @@ pub fn export(
         &log,
         stack.sample_period_s(),
     )?;
-    let results = check_parity(&bytes, &parity, &log)?;
+    let mut check = check_parity(&f32_bytes, &parity, &log, None)?;
+    if let Some(fixed) = &fixed_bytes {
+        let quantized = check_parity(fixed, &parity, &log, Some(&f32_bytes))?;
+        check.results.extend(quantized.results);
+        check.cascade_outputs = quantized.cascade_outputs;
+    }
+    let bytes = fixed_bytes.as_ref().unwrap_or(&f32_bytes);
     let report = ExportReport {
         artifact: out.to_path_buf(),
         parity: parity_path(out),
         artifact_bytes: bytes.len(),
+        f32_artifact_bytes: f32_bytes.len(),
+        quantized: quantize,
         flight: flight_name,
-        results,
+        results: check.results,
     };
     let flight_file = flight_path(out);
     if !report.passes() {
@@ -512,7 +770,7 @@ pub fn export(
         }
         return Ok(report);
     }
-    write_atomically(out, |w| w.write_all(&bytes).map_err(|e| Error::io(out, e)))?;
+    write_atomically(out, |w| w.write_all(bytes).map_err(|e| Error::io(out, e)))?;
     let names: Vec<(&str, &[String], &[String])> = configs
         .iter()
         .zip(["est", "ctrl"])
@@ -520,7 +778,8 @@ pub fn export(
         .collect();
     write_parity(&report.parity, &parity, &log, &names)?;
     if let Some(controller_trace) = &parity.controller {
-        write_flight(&flight_file, &parity, controller_trace, &log)?;
+        let expected = if quantize.is_some() { &check.cascade_outputs } else { &controller_trace.outputs };
+        write_flight(&flight_file, &parity, controller_trace, &log, expected)?;
     }
     Ok(report)
 }

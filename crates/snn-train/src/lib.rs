@@ -40,5 +40,6 @@ pub mod lab;
 pub mod loss;
 pub mod model;
 pub mod neuron;
+pub mod quantize;
 pub mod simd;
 pub mod train;

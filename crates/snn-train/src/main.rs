@@ -61,6 +61,10 @@ enum Command {
         /// The artifact to write; the parity vector goes beside it (`.parity.csv`).
         #[arg(long)]
         out: PathBuf,
+        /// Write the spiking networks in fixed point with weights of this width, for the
+        /// integer runtimes (cores without an FPU); checked against the trained networks.
+        #[arg(long, value_enum)]
+        quantize: Option<snn_train::quantize::Width>,
     },
     /// The whole job in one command: generate data → import real logs → train → export with
     /// parity checks → evaluate the exported cascades → report. Unchanged stages are skipped.
@@ -175,8 +179,8 @@ fn main() -> ExitCode {
                 (None, None) => unreachable!("clap requires --config or --artifact"),
             }
         }
-        Some(Command::Export { estimator, controller, checkpoint, flight, stack, out }) => {
-            export(&estimator, controller.as_deref(), &checkpoint, flight.as_deref(), &stack, &out)
+        Some(Command::Export { estimator, controller, checkpoint, flight, stack, out, quantize }) => {
+            export(&estimator, controller.as_deref(), &checkpoint, flight.as_deref(), &stack, &out, quantize)
         }
         None => match &cli.train.config {
             Some(config) => run_training(config, cli.train.resume, &cli.train.overrides),
@@ -213,28 +217,27 @@ fn export(
     flight: Option<&std::path::Path>,
     stack: &std::path::Path,
     out: &std::path::Path,
+    quantize: Option<snn_train::quantize::Width>,
 ) -> snn_train::error::Result<()> {
     let which = which(estimator, checkpoint)?;
     let estimator = TrainConfig::load(estimator, &[])?;
     let controller = controller.map(|c| TrainConfig::load(c, &[])).transpose()?;
     let stack_config: snn_infer::stack::StackConfig = datagen::config::load(stack, &[])?;
-    let report = snn_train::export::export(&estimator, controller.as_ref(), which, out, flight, &stack_config)?;
+    let report =
+        snn_train::export::export(&estimator, controller.as_ref(), which, out, flight, &stack_config, quantize)?;
     println!(
-        "{} ({} bytes), its parity vector {} and flight {} ({} steps of {})",
+        "{}, its parity vector {} and flight {}",
         report.artifact.display(),
-        report.artifact_bytes,
         report.parity.display(),
         snn_train::export::flight_path(&report.artifact).display(),
-        report.results.first().map_or(0, |r| r.steps),
-        report.flight
     );
-    println!("  {:<18} {:<11} {:>22} {:>22}", "runtime", "network", "max |error| (scaled)", "spike-count mismatches");
-    for r in &report.results {
-        let mismatches = r.spike_mismatch_steps.map_or_else(|| "n/a".to_owned(), |n| n.to_string());
-        println!("  {:<18} {:<11} {:>22.3e} {:>22}", r.runtime, r.network, r.max_error_scaled, mismatches);
-    }
+    println!("{}", snn_train::lab::report::parity_markdown(&report));
     if report.passes() {
-        println!("parity: every runtime within {:e} of the trained model", snn_train::export::PARITY_TOLERANCE);
+        println!(
+            "parity: every f32 runtime within {:e} of the trained model{}",
+            snn_train::export::PARITY_TOLERANCE,
+            if quantize.is_some() { ", every fixed-point one within its tolerance" } else { "" }
+        );
         Ok(())
     } else {
         Err(snn_train::error::Error::file(

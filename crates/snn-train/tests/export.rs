@@ -67,7 +67,7 @@ fn stack() -> snn_infer::stack::StackConfig {
 }
 
 fn check(estimator: &Resolved, controller: &Resolved, out: &Path, spiking: bool) {
-    let report = export(estimator, Some(controller), Which::Best, out, None, &stack()).unwrap();
+    let report = export(estimator, Some(controller), Which::Best, out, None, &stack(), None).unwrap();
     for r in &report.results {
         assert!(
             r.passes(),
@@ -222,7 +222,7 @@ fn a_channel_without_an_onboard_source_is_refused() {
     let mut config = estimator.clone();
     config.config.data.targets[0] = "true_roll_deg".to_owned();
     let out = std::env::temp_dir().join(format!("snn-export-test-{}/bad.snn", std::process::id()));
-    let error = export(&config, None, Which::Best, &out, None, &stack()).unwrap_err().to_string();
+    let error = export(&config, None, Which::Best, &out, None, &stack(), None).unwrap_err().to_string();
     assert!(error.contains("key `data.targets[0]`: \"true_roll_deg\" cannot be wired onboard"), "{error}");
     assert!(!out.exists());
 }
@@ -235,7 +235,7 @@ fn a_controller_input_the_cascade_does_not_produce_is_refused() {
         let mut config = controller.clone();
         config.config.data.inputs[index] = channel.to_owned();
         let out = std::env::temp_dir().join(format!("snn-export-test-{}/unfed.snn", std::process::id()));
-        let error = export(&estimator, Some(&config), Which::Best, &out, None, &stack()).unwrap_err().to_string();
+        let error = export(&estimator, Some(&config), Which::Best, &out, None, &stack(), None).unwrap_err().to_string();
         let expected = format!("key `data.inputs[{index}]`: \"{channel}\" is not produced by the onboard cascade");
         assert!(error.contains(&expected), "{error}");
         assert!(!out.exists());
@@ -247,7 +247,7 @@ fn a_failed_parity_check_writes_nothing_and_removes_a_stale_artifact() {
     let estimator = trained("est-quick.toml", "est-stale");
     let controller = trained("ctrl-pitch-quick.toml", "ctrl-stale");
     let out = std::env::temp_dir().join(format!("snn-export-test-{}/stale.snn", std::process::id()));
-    let good = export(&estimator, Some(&controller), Which::Best, &out, None, &stack()).unwrap();
+    let good = export(&estimator, Some(&controller), Which::Best, &out, None, &stack(), None).unwrap();
     assert!(good.passes() && out.exists() && good.parity.exists() && flight_path(&out).exists());
     // A parity flight with one gyro reading beyond full scale: the trained model takes it,
     // the onboard cascade's guard holds the last good sample instead, so they disagree.
@@ -259,9 +259,71 @@ fn a_failed_parity_check_writes_nothing_and_removes_a_stale_artifact() {
     log.set(datagen::log::Column::GyroY, gyro);
     let corrupted = out.with_file_name("corrupted-flight.csv");
     log.write(&corrupted).unwrap();
-    let report = export(&estimator, Some(&controller), Which::Best, &out, Some(&corrupted), &stack()).unwrap();
+    let report = export(&estimator, Some(&controller), Which::Best, &out, Some(&corrupted), &stack(), None).unwrap();
     let cascade = report.results.iter().find(|r| r.runtime == "onboard cascade").unwrap();
     assert!(!cascade.passes(), "{cascade:?}");
     assert!(!report.passes());
     assert!(!out.exists() && !report.parity.exists() && !flight_path(&out).exists());
+}
+
+#[test]
+fn quantised_cascades_follow_the_trained_one_and_their_flight_is_what_the_fixed_cascade_computes() {
+    use snn_infer::artifact::NeuronKind;
+    use snn_train::quantize::Width;
+    let estimator = trained("est-quick.toml", "est-fixed");
+    let controller = trained("ctrl-pitch-quick.toml", "ctrl-fixed");
+    let dir = std::env::temp_dir().join(format!("snn-export-test-{}", std::process::id()));
+    let f32_report =
+        export(&estimator, Some(&controller), Which::Best, &dir.join("f32.snn"), None, &stack(), None).unwrap();
+    for width in [Width::Int16, Width::Int8] {
+        let out = dir.join(format!("{}.snn", width.name()));
+        let report = export(&estimator, Some(&controller), Which::Best, &out, None, &stack(), Some(width)).unwrap();
+        // The f32 export is checked first, exactly; then the fixed-point runtimes, closely.
+        let (exact, close): (Vec<_>, Vec<_>) = report.results.iter().partition(|r| r.quantized.is_none());
+        assert_eq!(exact.len(), 5);
+        assert!(exact.iter().all(|r| r.passes()), "{exact:?}");
+        let names: Vec<(&str, &str)> = close.iter().map(|r| (r.runtime, r.network)).collect();
+        assert_eq!(
+            names,
+            [
+                ("fixed dense SNN", "estimator"),
+                ("fixed event-driven SNN", "estimator"),
+                ("fixed dense SNN", "controller"),
+                ("fixed event-driven SNN", "controller"),
+                ("onboard cascade", "end to end"),
+            ]
+        );
+        // Dense and event-driven fixed-point runtimes agree bit for bit.
+        assert_eq!(close[0].quantized, close[1].quantized);
+        assert_eq!(close[2].quantized, close[3].quantized);
+        assert_eq!(report.f32_artifact_bytes, f32_report.artifact_bytes);
+        // The networks are checked one step at a time from the trained state; the cascade
+        // end to end free-running only (reported).
+        let one_step = close[1].quantized.unwrap().one_step.unwrap();
+        assert!(close[4].quantized.unwrap().one_step.is_none() && close[4].passes());
+        if width == Width::Int16 {
+            assert!(report.passes(), "{close:?}");
+            assert!(one_step.spike_agreement >= 0.99 && one_step.rms_error <= 0.5, "{one_step:?}");
+        }
+        if !report.passes() {
+            assert!(!out.exists() && !flight_path(&out).exists());
+            continue;
+        }
+        // i16 weights take half the f32 bytes, i8 a quarter, plus what does not shrink (the
+        // onboard section, scales, leaks, thresholds: much of these small test networks).
+        let ratio = report.artifact_bytes as f64 / report.f32_artifact_bytes as f64;
+        let expected = if width == Width::Int16 { 0.5 } else { 0.25 };
+        assert!(ratio > expected && ratio < expected + 0.1, "{width:?}: {ratio}");
+        let deployed = snn_train::deployment::Deployed::load("fixed", &out).unwrap();
+        let artifact = deployed.artifact().unwrap();
+        assert_eq!(artifact.estimator().unwrap().kind, NeuronKind::FixedSpiking);
+        assert_eq!(artifact.controller().unwrap().kind, NeuronKind::FixedSpiking);
+        // The parity flight's outputs are the host's fixed-point cascade's, which a target
+        // must reproduce exactly: both fixed runtimes fly it with no difference.
+        let cost = snn_train::lab::onboard::cascade_cost(&deployed, 1).unwrap();
+        assert_eq!(cost.runtimes.len(), 2);
+        for runtime in &cost.runtimes {
+            assert_eq!(runtime.max_error_scaled, 0.0, "{}", runtime.runtime);
+        }
+    }
 }

@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use snn_infer::artifact::NeuronKind;
 use snn_train::deployment::Deployed;
 use snn_train::lab::evaluation::closed_loop::{Flyer, entries, fly};
 use snn_train::lab::pipeline::{LoadedPipeline, PipelineProgress};
@@ -166,6 +167,18 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         let summary = std::fs::read_to_string(run.join("artifacts").join(format!("{name}.export.txt"))).unwrap();
         assert!(summary.contains("onboard cascade"), "{summary}");
     }
+    // The fixed-point cascades: exported where they follow the trained ones closely enough
+    // (their parity table says which), else reported and not deployed.
+    for name in ["snn-pitch-int16", "snn-yaw-int16", "snn-pitch-int8"] {
+        let summary = std::fs::read_to_string(run.join("artifacts").join(format!("{name}.export.txt"))).unwrap();
+        assert!(summary.contains("fixed event-driven SNN"), "{summary}");
+        let path = run.join("artifacts").join(format!("{name}.snn"));
+        assert_eq!(path.exists(), !summary.contains("Not deployed"), "{name}");
+        if path.exists() {
+            let deployed = Deployed::load(name, &path).unwrap();
+            assert_eq!(deployed.artifact().unwrap().estimator().unwrap().kind, NeuronKind::FixedSpiking);
+        }
+    }
     // The baseline and a cascade flying the same planned flight meet the same pilot: the same
     // references, the same robot at take-off.
     let dataset = datagen::dataset::DatasetConfig::load(&repo().join("configs/datagen.toml")).unwrap();
@@ -253,7 +266,10 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     let changed = snn_train::lab::pipeline::run(&LoadedPipeline::load(&config, &[]).unwrap(), &Quiet).unwrap();
     let ran: Vec<String> =
         changed.stages.iter().filter(|s| s.outcome != Outcome::Skipped).map(|s| s.name.clone()).collect();
-    let mut expected = vec!["train-ctrl-pitch".to_owned(), "export-snn-pitch".to_owned()];
+    let mut expected: Vec<String> =
+        ["train-ctrl-pitch", "export-snn-pitch", "export-snn-pitch-int16", "export-snn-pitch-int8"]
+            .map(String::from)
+            .into();
     if let Some(real) = &real {
         // The folds fly the same pitch controller.
         for log in datagen::real::recorded_logs(real).unwrap() {

@@ -43,12 +43,16 @@ use snn_infer::artifact::{Aligned, Artifact, ArtifactError};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
 use snn_infer::channel::Channel;
 use snn_infer::failsafe::Health;
+#[cfg(fixed_point)]
+use snn_infer::fixed::FixedEventSnn;
 use snn_infer::flight::{ImuSample, References};
 use snn_infer::gyro_bias::GyroBias;
 use snn_infer::mounting::Mounting;
 use snn_infer::onboard::OnboardConfig;
 use snn_infer::pwm::{Pulses, ServoPair};
-use snn_infer::runtime::{EventSnn, LifArrays};
+#[cfg(not(fixed_point))]
+use snn_infer::runtime::EventSnn;
+use snn_infer::runtime::LifArrays;
 use static_cell::StaticCell;
 
 esp_bootloader_esp_idf::esp_app_desc!();
@@ -100,7 +104,11 @@ const NO_SAMPLE: ImuSample = ImuSample { gyro_dps: [f32::NAN; 3], acc_g: [f32::N
 
 include!(concat!(env!("OUT_DIR"), "/sizes.rs"));
 
+/// The event-driven runtime of the embedded cascade's kind (build.rs).
+#[cfg(not(fixed_point))]
 type Snn<const N: usize> = EventSnn<'static, LifArrays<N>>;
+#[cfg(fixed_point)]
+type Snn<const N: usize> = FixedEventSnn<'static, LifArrays<N, i32>>;
 type SnnCascade = Cascade<NetworkEstimator<Snn<EST_NEURONS>>, NetworkController<Snn<CTRL_NEURONS>>>;
 
 static ARTIFACT: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/cascade.snn")));
@@ -233,8 +241,8 @@ fn build_cascade() -> Result<(SnnCascade, OnboardConfig, References), ArtifactEr
         return Err(ArtifactError::Malformed("network count"));
     };
     let onboard = *artifact.onboard();
-    let e = NetworkEstimator::new(EventSnn::new(estimator, LifArrays::new())?, onboard.sample_period_s())?;
-    let c = NetworkController::new(EventSnn::new(controller, LifArrays::new())?)?;
+    let e = NetworkEstimator::new(Snn::new(estimator, LifArrays::new())?, onboard.sample_period_s())?;
+    let c = NetworkController::new(Snn::new(controller, LifArrays::new())?)?;
     let reads = |channel: Channel| controller.input_channels().contains(&channel);
     let references = References {
         pitch_deg: reads(Channel::RefPitch).then_some(0.0),

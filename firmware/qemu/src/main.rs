@@ -2,11 +2,13 @@
 //! board (`mps2-an500`, single-precision FPU) or its RISC-V `virt` board as an RV32IMC core (the
 //! ESP32-C3's instruction set: no FPU, every `f32` operation a soft-float call).
 //!
-//! For each runtime (event-driven SNN, dense SNN, and the ANN cascade when one is embedded)
+//! For each runtime (event-driven SNN, dense SNN, their fixed-point twins when a quantised
+//! cascade is embedded, and the ANN cascade when one is embedded)
 //! it flies the embedded recorded flight through the whole onboard cascade — estimator,
 //! controller, CPG, servos — and prints, over semihosting: instructions per control step
 //! (counted by the core: SysTick or `minstret` under `-icount shift=0`), mean spike rate per layer,
-//! the largest difference from the trained model's controller output (scaled units), and the
+//! the largest difference from the controller output the host computed (the trained model's
+//! for `f32` cascades, the host's fixed-point cascade's for quantised ones; scaled units), and the
 //! flash and RAM the cascade uses. Then the event-driven cost across spike rates: each
 //! network alone over its recorded inputs, with no input (0%) and with its thresholds
 //! scaled — the same as dividing its weights — to bring its mean spike rate to 5, 10 or 20%
@@ -20,6 +22,7 @@ use core::mem::size_of;
 use platform::{InstructionClock, debug, hprintln};
 use snn_infer::artifact::{Aligned, Artifact};
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
+use snn_infer::fixed::{FixedDenseSnn, FixedEventSnn};
 use snn_infer::profile::{
     CascadeProfile, Feed, Flight, NetworkProfile, PARITY_TOLERANCE, profile_cascade, profile_network,
 };
@@ -41,6 +44,8 @@ static SNN_BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR
 static SNN_FLIGHT: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/snn.flight")));
 static ANN_BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/ann.snn")));
 static ANN_FLIGHT: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/ann.flight")));
+static FIXED_BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/fixed.snn")));
+static FIXED_FLIGHT: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/fixed.flight")));
 
 /// What differs between the two cores: entry, semihosting, the instruction counter.
 #[cfg(target_arch = "arm")]
@@ -132,7 +137,7 @@ fn percent(per_mille: u32) -> (u32, u32) {
 /// `activity`: what a layer's activity counts ("spike rate", or "active units" for ReLU).
 fn report(name: &str, activity: &str, profile: &CascadeProfile, ram_bytes: usize) {
     hprintln!(
-        "{:<18} {:>8} instructions/step  RAM {} B  max |error| {:e} (scaled)",
+        "{:<24} {:>8} instructions/step  RAM {} B  max |error| {:e} (scaled)",
         name,
         profile.ticks_per_step,
         ram_bytes,
@@ -141,7 +146,7 @@ fn report(name: &str, activity: &str, profile: &CascadeProfile, ram_bytes: usize
     for (network, rates) in [("estimator", &profile.estimator), ("controller", &profile.controller)] {
         for (layer, rate) in rates.per_mille[..rates.layers].iter().enumerate() {
             let (whole, tenth) = percent(*rate);
-            hprintln!("{:<18}   {} layer {} {} {}.{}%", "", network, layer, activity, whole, tenth);
+            hprintln!("{:<24}   {} layer {} {} {}.{}%", "", network, layer, activity, whole, tenth);
         }
     }
     // On the target too, the cascade must compute what the trained one computed.
@@ -186,69 +191,110 @@ fn f32s(blob: &'static Aligned<[u8]>) -> &'static [f32] {
 fn main() -> ! {
     let mut clock = InstructionClock::start();
 
-    let artifact = match Artifact::parse(&SNN_BLOB.0) {
-        Ok(a) => a,
-        Err(e) => {
-            hprintln!("artifact refused: {}", e);
-            debug::exit(debug::EXIT_FAILURE);
-            platform::halt()
-        }
-    };
-    let (estimator, controller) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
-    // Everything besides the networks comes from the artifact too (the stack config it was
-    // exported with): control period, CPG, servos, failsafe.
-    let onboard = *artifact.onboard();
-    hprintln!("{}", platform::CORE);
-    hprintln!(
-        "spiking cascade: artifact {} B in flash, {} flight steps, {} Hz, CPG {} Hz",
-        SNN_BLOB.0.len(),
-        SNN_STEPS,
-        onboard.sample_rate_hz,
-        onboard.cpg.frequency_hz
-    );
-
-    type Event<'a, const N: usize> = EventSnn<'a, LifArrays<N>>;
-    type Dense<'a, const N: usize> = DenseSnn<'a, LifArrays<N>>;
-    macro_rules! cascade {
-        ($runtime:ident) => {{
-            let e = NetworkEstimator::new(
-                $runtime::<SNN_EST_NEURONS>::new(estimator, LifArrays::new()).unwrap(),
-                onboard.sample_period_s(),
-            )
-            .unwrap();
-            let c = NetworkController::new($runtime::<SNN_CTRL_NEURONS>::new(controller, LifArrays::new()).unwrap())
-                .unwrap();
-            Cascade::new(e, c, &onboard)
+    // The spiking cascade with one runtime family (`f32` or fixed-point): the whole cascade
+    // per runtime, then the event-driven networks across spike rates.
+    macro_rules! spiking_section {
+        ($label:literal, $blob:ident, $flight:ident, $steps:ident, $est_n:ident, $ctrl_n:ident, $ctrl_in:ident,
+         $ctrl_out:ident, $variants:ident, $event:ident, $dense:ident, $value:ty) => {{
+            let artifact = match Artifact::parse(&$blob.0) {
+                Ok(a) => a,
+                Err(e) => {
+                    hprintln!("{}spiking artifact refused: {}", $label, e);
+                    debug::exit(debug::EXIT_FAILURE);
+                    platform::halt()
+                }
+            };
+            let (estimator, controller) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
+            // Everything besides the networks comes from the artifact too (the stack config it
+            // was exported with): control period, CPG, servos, failsafe.
+            let onboard = *artifact.onboard();
+            hprintln!(
+                "{}spiking cascade: artifact {} B in flash, {} flight steps, {} Hz, CPG {} Hz",
+                $label,
+                $blob.0.len(),
+                $steps,
+                onboard.sample_rate_hz,
+                onboard.cpg.frequency_hz
+            );
+            type Event<'a, const N: usize> = $event<'a, LifArrays<N, $value>>;
+            type Dense<'a, const N: usize> = $dense<'a, LifArrays<N, $value>>;
+            macro_rules! cascade {
+                ($runtime:ident) => {{
+                    let e = NetworkEstimator::new(
+                        $runtime::<$est_n>::new(estimator, LifArrays::new()).unwrap(),
+                        onboard.sample_period_s(),
+                    )
+                    .unwrap();
+                    let c = NetworkController::new($runtime::<$ctrl_n>::new(controller, LifArrays::new()).unwrap())
+                        .unwrap();
+                    Cascade::new(e, c, &onboard)
+                }};
+            }
+            let flight = Flight::new(f32s($flight), $ctrl_in, $ctrl_out).unwrap();
+            let ram = size_of::<Cascade<NetworkEstimator<Event<'_, $est_n>>, NetworkController<Event<'_, $ctrl_n>>>>();
+            let event_name = concat!($label, "event-driven SNN");
+            report(event_name, "spike rate", &profile_cascade(&mut cascade!(Event), &flight, &mut clock), ram);
+            let dense_name = concat!($label, "dense SNN");
+            report(dense_name, "spike rate", &profile_cascade(&mut cascade!(Dense), &flight, &mut clock), ram);
+            hprintln!(
+                "{}event-driven SNN across spike rates (thresholds scaled, i.e. weights divided, to reach each rate):",
+                $label
+            );
+            let mut est = Event::<$est_n>::new(estimator, LifArrays::new()).unwrap();
+            let mut ctrl = Event::<$ctrl_n>::new(controller, LifArrays::new()).unwrap();
+            let steps = flight.steps();
+            let e = profile_network(&mut est, &flight, Feed::Estimator, 0.0, steps, &mut clock);
+            let c = profile_network(&mut ctrl, &flight, Feed::Controller, 0.0, steps, &mut clock);
+            report_rate(0, (e, 0.0), (c, 0.0));
+            for variant in &$variants {
+                let parse = |blob: &'static Aligned<[u8]>| Artifact::parse(&blob.0).ok().and_then(|a| a.estimator());
+                let (Some(scaled_estimator), Some(scaled_controller)) =
+                    (parse(variant.estimator), parse(variant.controller))
+                else {
+                    hprintln!("rate variant refused");
+                    continue;
+                };
+                let mut est = Event::<$est_n>::new(scaled_estimator, LifArrays::new()).unwrap();
+                let mut ctrl = Event::<$ctrl_n>::new(scaled_controller, LifArrays::new()).unwrap();
+                let e = profile_network(&mut est, &flight, Feed::Estimator, 1.0, steps, &mut clock);
+                let c = profile_network(&mut ctrl, &flight, Feed::Controller, 1.0, steps, &mut clock);
+                report_rate(
+                    variant.target_per_mille,
+                    (e, variant.estimator_threshold_factor),
+                    (c, variant.controller_threshold_factor),
+                );
+            }
         }};
     }
-    let flight = Flight::new(f32s(SNN_FLIGHT), SNN_CTRL_INPUTS, SNN_CTRL_OUTPUTS).unwrap();
-    let ram = size_of::<
-        Cascade<NetworkEstimator<Event<'_, SNN_EST_NEURONS>>, NetworkController<Event<'_, SNN_CTRL_NEURONS>>>,
-    >();
-    report("event-driven SNN", "spike rate", &profile_cascade(&mut cascade!(Event), &flight, &mut clock), ram);
-    report("dense SNN", "spike rate", &profile_cascade(&mut cascade!(Dense), &flight, &mut clock), ram);
-    hprintln!("event-driven SNN across spike rates (thresholds scaled, i.e. weights divided, to reach each rate):");
-    let mut est = Event::<SNN_EST_NEURONS>::new(estimator, LifArrays::new()).unwrap();
-    let mut ctrl = Event::<SNN_CTRL_NEURONS>::new(controller, LifArrays::new()).unwrap();
-    let steps = flight.steps();
-    let e = profile_network(&mut est, &flight, Feed::Estimator, 0.0, steps, &mut clock);
-    let c = profile_network(&mut ctrl, &flight, Feed::Controller, 0.0, steps, &mut clock);
-    report_rate(0, (e, 0.0), (c, 0.0));
-    for variant in &RATE_VARIANTS {
-        let parse = |blob: &'static Aligned<[u8]>| Artifact::parse(&blob.0).ok().and_then(|a| a.estimator());
-        let (Some(scaled_estimator), Some(scaled_controller)) = (parse(variant.estimator), parse(variant.controller))
-        else {
-            hprintln!("rate variant refused");
-            continue;
-        };
-        let mut est = Event::<SNN_EST_NEURONS>::new(scaled_estimator, LifArrays::new()).unwrap();
-        let mut ctrl = Event::<SNN_CTRL_NEURONS>::new(scaled_controller, LifArrays::new()).unwrap();
-        let e = profile_network(&mut est, &flight, Feed::Estimator, 1.0, steps, &mut clock);
-        let c = profile_network(&mut ctrl, &flight, Feed::Controller, 1.0, steps, &mut clock);
-        report_rate(
-            variant.target_per_mille,
-            (e, variant.estimator_threshold_factor),
-            (c, variant.controller_threshold_factor),
+    hprintln!("{}", platform::CORE);
+    spiking_section!(
+        "",
+        SNN_BLOB,
+        SNN_FLIGHT,
+        SNN_STEPS,
+        SNN_EST_NEURONS,
+        SNN_CTRL_NEURONS,
+        SNN_CTRL_INPUTS,
+        SNN_CTRL_OUTPUTS,
+        SNN_RATE_VARIANTS,
+        EventSnn,
+        DenseSnn,
+        f32
+    );
+    if FIXED_PRESENT {
+        spiking_section!(
+            "fixed ",
+            FIXED_BLOB,
+            FIXED_FLIGHT,
+            FIXED_STEPS,
+            FIXED_EST_NEURONS,
+            FIXED_CTRL_NEURONS,
+            FIXED_CTRL_INPUTS,
+            FIXED_CTRL_OUTPUTS,
+            FIXED_RATE_VARIANTS,
+            FixedEventSnn,
+            FixedDenseSnn,
+            i32
         );
     }
 

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use snn_infer::artifact::NeuronKind;
 use snn_infer::cascade::{Cascade, NetworkController, NetworkEstimator};
+use snn_infer::fixed::{FixedDenseSnn, FixedEventSnn};
 use snn_infer::profile::{CascadeProfile, Clock, Flight, LEADING, profile_cascade};
 use snn_infer::runtime::{AnnStorage, AnnVecs, DenseAnn, DenseSnn, EventSnn, LifStorage, LifVecs, NetworkRuntime};
 
@@ -113,21 +114,30 @@ pub fn cascade_cost(deployed: &Deployed, repetitions: usize) -> Result<CascadeCo
         };
     }
     // `Deployed::load` built these runtimes once, so the closures above cannot fail.
-    let spiking = estimator.kind == NeuronKind::Spiking;
-    let (runtimes, state_bytes) = if spiking {
-        (
+    let (runtimes, state_bytes) = match estimator.kind {
+        NeuronKind::Spiking => (
             vec![
                 runtime_cost("event-driven SNN", &fastest(cascade!(EventSnn, LifVecs), &flight, repetitions)),
                 runtime_cost("dense SNN", &fastest(cascade!(DenseSnn, LifVecs), &flight, repetitions)),
             ],
-            LifVecs::new(ne).state_bytes() + LifVecs::new(nc).state_bytes(),
-        )
-    } else {
-        (
+            LifVecs::<f32>::new(ne).state_bytes() + LifVecs::<f32>::new(nc).state_bytes(),
+        ),
+        NeuronKind::FixedSpiking => (
+            vec![
+                runtime_cost(
+                    "fixed event-driven SNN",
+                    &fastest(cascade!(FixedEventSnn, LifVecs), &flight, repetitions),
+                ),
+                runtime_cost("fixed dense SNN", &fastest(cascade!(FixedDenseSnn, LifVecs), &flight, repetitions)),
+            ],
+            LifVecs::<i32>::new(ne).state_bytes() + LifVecs::<i32>::new(nc).state_bytes(),
+        ),
+        NeuronKind::Relu => (
             vec![runtime_cost("dense ANN", &fastest(cascade!(DenseAnn, AnnVecs), &flight, repetitions))],
             AnnVecs::new(ne).state_bytes() + AnnVecs::new(nc).state_bytes(),
-        )
+        ),
     };
+    let spiking = estimator.kind.is_spiking();
     Ok(CascadeCost {
         name: deployed.name.clone(),
         spiking,

@@ -34,6 +34,7 @@ use crate::lab::evaluation::sweep::frequency_sweep;
 use crate::lab::evaluation::tables::Instances;
 use crate::lab::report::{Example, Report, TrainingResult};
 use crate::lab::stage::{Outcome, StageRecord};
+use crate::quantize::Width;
 use crate::train::{Progress, Which};
 
 /// A pipeline config (`configs/pipeline-quick.toml`); paths relative to its folder.
@@ -193,12 +194,16 @@ struct Trained {
 }
 
 /// A cascade to export: estimator and controller keys.
-const CASCADES: [(&str, &str, &str); 5] = [
-    ("snn-pitch", "estimator", "pitch_controller"),
-    ("snn-yaw", "estimator", "yaw_controller"),
-    ("snn-pwm", "estimator", "pwm_controller"),
-    ("ann-pitch", "ann_estimator", "ann_pitch_controller"),
-    ("ann-yaw", "ann_estimator", "ann_yaw_controller"),
+const CASCADES: [(&str, &str, &str, Option<Width>); 8] = [
+    ("snn-pitch", "estimator", "pitch_controller", None),
+    ("snn-yaw", "estimator", "yaw_controller", None),
+    ("snn-pwm", "estimator", "pwm_controller", None),
+    ("ann-pitch", "ann_estimator", "ann_pitch_controller", None),
+    ("ann-yaw", "ann_estimator", "ann_yaw_controller", None),
+    // The spiking cascades in fixed point, for cores without an FPU.
+    ("snn-pitch-int16", "estimator", "pitch_controller", Some(Width::Int16)),
+    ("snn-yaw-int16", "estimator", "yaw_controller", Some(Width::Int16)),
+    ("snn-pitch-int8", "estimator", "pitch_controller", Some(Width::Int8)),
 ];
 
 /// A finished run.
@@ -369,7 +374,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
     let artifacts_dir = out.join("artifacts");
     std::fs::create_dir_all(&artifacts_dir).map_err(|e| Error::io(&artifacts_dir, e))?;
     let mut exported: Vec<(&'static str, PathBuf, String)> = Vec::new();
-    for (cascade, estimator_key, controller_key) in CASCADES {
+    for (cascade, estimator_key, controller_key, quantize) in CASCADES {
         let find = |key: &str| trained.iter().find(|t| t.key == key);
         let (Some(estimator), Some(controller)) = (find(estimator_key), find(controller_key)) else { continue };
         let artifact = artifacts_dir.join(format!("{cascade}.snn"));
@@ -382,10 +387,15 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
             &artifact,
             &parity_flight,
             &stack,
+            quantize,
             progress,
             &mut records,
         )?;
-        exported.push((cascade, artifact, export_hash));
+        if artifact.exists() {
+            exported.push((cascade, artifact, export_hash));
+        } else {
+            progress.training().note(&format!("{cascade} is not deployed: below its parity criteria (report)"));
+        }
     }
 
     // 5. Leave-one-log-out: each fold retrains the estimators on the synthetic flights plus
@@ -458,6 +468,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                     &artifact,
                     &parity_flight,
                     &stack,
+                    None,
                     progress,
                     &mut records,
                 )?;
@@ -516,10 +527,17 @@ fn real_table(
     segments: Segments,
 ) -> Result<crate::lab::evaluation::tables::Table> {
     let mut columns: Vec<String> = kinds.iter().map(|(n, _)| format!("{n} (sim)")).collect();
-    let fold_kinds: Vec<&str> =
-        kinds.iter().map(|(n, _)| if *n == "SNN" { "snn-pitch" } else { "ann-pitch" }).collect();
+    // The folds retrain the f32 kinds' estimators.
+    let fold_kinds: Vec<(&str, &str)> = kinds
+        .iter()
+        .filter_map(|(n, _)| match *n {
+            "SNN" => Some((*n, "snn-pitch")),
+            "ANN" => Some((*n, "ann-pitch")),
+            _ => None,
+        })
+        .collect();
     if !real.folds.is_empty() {
-        columns.extend(kinds.iter().map(|(n, _)| format!("{n} (real + sim, log held out)")));
+        columns.extend(fold_kinds.iter().map(|(n, _)| format!("{n} (real + sim, log held out)")));
     }
     let scored: Vec<_> = real
         .logs
@@ -529,7 +547,9 @@ fn real_table(
             if !real.folds.is_empty() {
                 let fold = real.folds.iter().find(|(held_out, _)| held_out == name);
                 cascades.extend(
-                    fold_kinds.iter().map(|k| fold.and_then(|(_, deployed)| deployed.iter().find(|d| d.name == *k))),
+                    fold_kinds
+                        .iter()
+                        .map(|(_, k)| fold.and_then(|(_, deployed)| deployed.iter().find(|d| d.name == *k))),
                 );
             }
             (name.clone(), log, cascades)
@@ -571,10 +591,13 @@ fn export_cascade(
     artifact: &Path,
     parity_flight: &Path,
     stack: &snn_infer::stack::StackConfig,
+    quantize: Option<Width>,
     progress: &dyn PipelineProgress,
     records: &mut Vec<StageRecord>,
 ) -> Result<String> {
-    let export_hash = hash(&[b"export", VERSION, estimator.hash.as_bytes(), controller.hash.as_bytes()]);
+    let width = quantize.map_or("f32", Width::name);
+    let export_hash =
+        hash(&[b"export", VERSION, estimator.hash.as_bytes(), controller.hash.as_bytes(), width.as_bytes()]);
     let (parity, flight) = (crate::export::parity_path(artifact), crate::export::flight_path(artifact));
     let summary = artifact.with_extension("export.txt");
     stages.run(stage, &export_hash, &[artifact, &parity, &flight, &summary], progress, records, |_| {
@@ -585,9 +608,14 @@ fn export_cascade(
             artifact,
             Some(parity_flight),
             stack,
+            quantize,
         )?;
-        let text = crate::lab::report::parity_markdown(&report);
-        if !report.passes() {
+        let mut text = crate::lab::report::parity_markdown(&report);
+        if !report.passes() && quantize.is_some() {
+            // A fixed-point cascade that does not follow the trained one closely enough is
+            // reported, not deployed (export wrote no artifact); the f32 cascades still are.
+            text = format!("**Not deployed**: below its parity criteria.\n\n{text}");
+        } else if !report.passes() {
             return Err(Error::file(
                 artifact,
                 format!("parity check failed: a runtime does not compute what the trained model computes\n{text}"),
@@ -632,6 +660,11 @@ fn evaluate(
     let snn =
         get("snn-pitch").ok_or_else(|| Error::file(&pipeline.path, "no SNN pitch-offset cascade was exported"))?;
     let mut kinds = vec![("SNN", Instances { pitch: snn, yaw: get("snn-yaw") })];
+    for (kind, pitch, yaw) in [("SNN int16", "snn-pitch-int16", "snn-yaw-int16"), ("SNN int8", "snn-pitch-int8", "")] {
+        if let Some(pitch) = get(pitch) {
+            kinds.push((kind, Instances { pitch, yaw: get(yaw) }));
+        }
+    }
     if let Some(ann) = get("ann-pitch") {
         kinds.push(("ANN", Instances { pitch: ann, yaw: get("ann-yaw") }));
     }
@@ -669,7 +702,7 @@ fn evaluate(
         .collect::<Result<Vec<_>>>()?;
     let parity = CASCADES
         .iter()
-        .filter_map(|(name, _, _)| {
+        .filter_map(|(name, _, _, _)| {
             let path = artifacts_dir.join(format!("{name}.export.txt"));
             std::fs::read_to_string(&path).ok().map(|text| (name.to_string(), text))
         })

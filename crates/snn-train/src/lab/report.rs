@@ -50,18 +50,41 @@ pub struct Report {
     pub dataset_minutes: f64,
 }
 
-/// The parity table of one export.
+/// The parity table of one export (fixed-point rows with their agreement with the trained
+/// network).
 pub fn parity_markdown(report: &ExportReport) -> String {
+    let format = match report.quantized {
+        Some(width) => format!("fixed point, {} weights ({} bytes at f32)", width.name(), report.f32_artifact_bytes),
+        None => "f32".to_owned(),
+    };
     let mut text = format!(
-        "{} bytes; parity vector of {} steps of {}\n\n| Runtime | Network | Max abs error (scaled) | Steps with spike-count mismatches |\n|---|---|---:|---:|\n",
+        "{} bytes, {format}; parity vector of {} steps of {}\n\n| Runtime | Network | Max abs error (scaled) | Steps with spike-count mismatches | Spike agreement: one step / free-running | RMS error: one step / free-running (physical) |\n|---|---|---:|---:|---:|---:|\n",
         report.artifact_bytes,
         report.results.first().map_or(0, |r| r.steps),
         report.flight
     );
     for r in &report.results {
+        let (agreement, physical) = r.quantized.map_or_else(
+            || ("exact".to_owned(), "—".to_owned()),
+            |q| {
+                let free = q.free_running;
+                match q.one_step {
+                    Some(one) => (
+                        format!(
+                            "{:.2}% (≥ {}%) / {:.2}%",
+                            100.0 * one.spike_agreement,
+                            100.0 * crate::export::SPIKE_AGREEMENT,
+                            100.0 * free.spike_agreement
+                        ),
+                        format!("{:.3} (≤ {}) / {:.3}", one.rms_error, q.tolerance, free.rms_error),
+                    ),
+                    None => (format!("— / {:.2}%", 100.0 * free.spike_agreement), format!("— / {:.3}", free.rms_error)),
+                }
+            },
+        );
         let _ = writeln!(
             text,
-            "| {} | {} | {:.2e} | {} |",
+            "| {} | {} | {:.2e} | {} | {agreement} | {physical} |",
             r.runtime,
             r.network,
             r.max_error_scaled,
@@ -340,14 +363,13 @@ pub fn write(
             series: sweep,
         }],
     )?;
-    // The pitch-offset cascades stand for their kind (the others differ only in the
-    // controller's outputs); the table has them all.
-    let pitch_cascades: Vec<_> = report.costs.iter().filter(|c| c.name.ends_with("-pitch")).collect();
+    // The pitch-offset cascades (f32, fixed-point) stand for their kind (the others differ
+    // only in the controller's outputs); the table has them all.
+    let pitch_cascades: Vec<_> = report.costs.iter().filter(|c| c.name.contains("-pitch")).collect();
     let per_step = pitch_cascades
         .iter()
-        .flat_map(|c| c.runtimes.iter().map(|r| (r.runtime.to_owned(), r.ns_per_step as f64)))
+        .flat_map(|c| c.runtimes.iter().map(|r| (format!("{}: {}", c.name, r.runtime), r.ns_per_step as f64)))
         .collect();
-    let kind = |c: &CascadeCost| if c.spiking { "SNN" } else { "ANN" }.to_owned();
     plot::bars(
         &dir.join("cost.png"),
         &[
@@ -355,12 +377,12 @@ pub fn write(
             BarPanel {
                 title: "Flash (artifact)".into(),
                 y_label: "bytes".into(),
-                bars: pitch_cascades.iter().map(|c| (kind(c), c.artifact_bytes as f64)).collect(),
+                bars: pitch_cascades.iter().map(|c| (c.name.clone(), c.artifact_bytes as f64)).collect(),
             },
             BarPanel {
                 title: "Neuron state (RAM)".into(),
                 y_label: "bytes".into(),
-                bars: pitch_cascades.iter().map(|c| (kind(c), c.state_bytes as f64)).collect(),
+                bars: pitch_cascades.iter().map(|c| (c.name.clone(), c.state_bytes as f64)).collect(),
             },
         ],
     )?;
