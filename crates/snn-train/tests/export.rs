@@ -214,6 +214,23 @@ fn ann_cascade_exports_and_matches() {
     let controller = trained("ann-ctrl-pitch-quick.toml", "ann-ctrl");
     let out = std::env::temp_dir().join(format!("snn-export-test-{}/ann.snn", std::process::id()));
     check(&estimator, &controller, &out, false);
+    // The ANN runtime is f32 only: quantising it is refused, naming the config, and the
+    // checked f32 artifact already there stays.
+    let quantized = out.with_file_name("ann-int16.snn");
+    let error = export(
+        &estimator,
+        Some(&controller),
+        Which::Best,
+        &quantized,
+        None,
+        &stack(),
+        Some(snn_train::quantize::Width::Int16),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(error.contains("cannot be quantised to int16: network: only spiking networks are quantised"), "{error}");
+    assert!(error.contains(&estimator.path.display().to_string()), "{error}");
+    assert!(!quantized.exists() && out.exists());
 }
 
 #[test]
