@@ -29,8 +29,8 @@
 //! it saturates. A network whose weights a runtime would read at another width, or an `f32`
 //! network, is refused at construction.
 
-use crate::artifact::{FixedLayer, MAX_IO, MAX_LAYERS, Network, NeuronKind, Weights};
-use crate::runtime::{LifStorage, Signals, spiking_runtime};
+use crate::artifact::{FixedMatrix, Layer, MAX_IO, Network, NeuronKind, Weights};
+use crate::runtime::{LifArithmetic, Signals, lif_step, spiking_runtime};
 
 /// Largest `|x_q|` of a quantised input.
 pub const INPUT_LIMIT: i32 = i16::MAX as i32;
@@ -158,115 +158,89 @@ fn add_rows_masked<W: Weight>(acc: &mut [i32], masks: &[i32], by_source: &[W], s
     }
 }
 
-/// The spike-driven rows of `weights` onto `acc`: the listed sources (`EVENT`) or every
-/// source by its mask.
-#[inline(always)]
-fn add_spike_rows<const EVENT: bool>(acc: &mut [i32], active: &[u16], masks: &[i32], weights: Weights<'_>, shift: u32) {
-    match (weights, EVENT) {
-        (Weights::I16(w), true) => add_rows_listed(acc, active, w, shift),
-        (Weights::I8(w), true) => add_rows_listed(acc, active, w, shift),
-        (Weights::I16(w), false) => add_rows_masked(acc, masks, w, shift),
-        (Weights::I8(w), false) => add_rows_masked(acc, masks, w, shift),
-    }
-}
+/// The fixed-point format (module docs), for [`lif_step`].
+pub(crate) struct Fixed;
 
-/// The LIF update of one layer once this step's projections are added to `current` (see
-/// the module docs); returns its spike count.
-#[inline(always)]
-fn fire<const EVENT: bool>(
-    layer: &FixedLayer<'_>,
-    current: &mut [i32],
-    voltage: &mut [i32],
-    masks: &mut [i32],
-    active: &mut [u16],
-) -> usize {
-    let mut count = 0;
-    let constants = layer.current_leak.iter().zip(layer.voltage_leak).zip(layer.threshold);
-    let state = current.iter_mut().zip(voltage.iter_mut()).zip(masks.iter_mut());
-    for (k, (((i, v), s), ((alpha, beta), theta))) in state.zip(constants).enumerate() {
-        let potential = leak(*v, *beta).saturating_add(*i);
-        let spike = potential > *theta;
-        *v = if spike { 0 } else { potential };
-        if !EVENT {
-            *s = -i32::from(spike);
+impl LifArithmetic for Fixed {
+    type Value = i32;
+    type Input = i32;
+    const NO_INPUT: i32 = 0;
+    type Matrix<'a> = FixedMatrix<'a>;
+
+    fn prepare(network: &Network<'_>, input: &Signals, prepared: &mut [i32]) {
+        for ((q, x), c) in prepared.iter_mut().zip(input).zip(network.input_scale) {
+            *q = quantize_input(x * c, network.fixed.input_frac_bits);
         }
-        *i = leak(*i, *alpha);
-        if spike {
-            if let Some(slot) = active.get_mut(count) {
-                *slot = k as u16;
+    }
+
+    #[inline(always)]
+    fn add_input(layer: &Layer<'_>, acc: &mut [i32], x: &[i32]) {
+        let input = &layer.fixed.input;
+        match input.by_source {
+            Weights::I16(w) => add_input_projection(acc, x, w, input.shift),
+            Weights::I8(w) => add_input_projection(acc, x, w, input.shift),
+        }
+    }
+
+    fn input_matrix<'a>(layer: &Layer<'a>) -> FixedMatrix<'a> {
+        layer.fixed.input
+    }
+
+    fn recurrent_matrix<'a>(layer: &Layer<'a>) -> Option<FixedMatrix<'a>> {
+        layer.fixed.recurrent
+    }
+
+    #[inline(always)]
+    fn add_spike_rows<const EVENT: bool>(acc: &mut [i32], active: &[u16], masks: &[i32], matrix: FixedMatrix<'_>) {
+        match (matrix.by_source, EVENT) {
+            (Weights::I16(w), true) => add_rows_listed(acc, active, w, matrix.shift),
+            (Weights::I8(w), true) => add_rows_listed(acc, active, w, matrix.shift),
+            (Weights::I16(w), false) => add_rows_masked(acc, masks, w, matrix.shift),
+            (Weights::I8(w), false) => add_rows_masked(acc, masks, w, matrix.shift),
+        }
+    }
+
+    /// The LIF update of one layer once this step's projections are added to `current` (see
+    /// the module docs); returns its spike count.
+    #[inline(always)]
+    fn fire<const EVENT: bool>(
+        layer: &Layer<'_>,
+        current: &mut [i32],
+        voltage: &mut [i32],
+        masks: &mut [i32],
+        active: &mut [u16],
+    ) -> usize {
+        let layer = &layer.fixed;
+        let mut count = 0;
+        let constants = layer.current_leak.iter().zip(layer.voltage_leak).zip(layer.threshold);
+        let state = current.iter_mut().zip(voltage.iter_mut()).zip(masks.iter_mut());
+        for (k, (((i, v), s), ((alpha, beta), theta))) in state.zip(constants).enumerate() {
+            let potential = leak(*v, *beta).saturating_add(*i);
+            let spike = potential > *theta;
+            *v = if spike { 0 } else { potential };
+            if !EVENT {
+                *s = -i32::from(spike);
             }
-            count += 1;
+            *i = leak(*i, *alpha);
+            if spike {
+                if let Some(slot) = active.get_mut(count) {
+                    *slot = k as u16;
+                }
+                count += 1;
+            }
         }
+        count
     }
-    count
-}
 
-/// One step of a fixed-point spiking network; `EVENT` picks the event-driven projections.
-fn fixed_step<const EVENT: bool, S: LifStorage<Value = i32>>(
-    network: &Network<'_>,
-    storage: &mut S,
-    active_len: &mut [usize; MAX_LAYERS],
-    input: &Signals,
-    output: &mut Signals,
-) {
-    let fixed = &network.fixed;
-    let mut quantized = [0i32; MAX_IO];
-    let inputs = network.inputs();
-    for ((q, x), c) in quantized[..inputs].iter_mut().zip(input).zip(network.input_scale) {
-        *q = quantize_input(x * c, fixed.input_frac_bits);
-    }
-    let (current, voltage, masks, active) = storage.parts();
-    let mut base = 0;
-    let mut previous: Option<(usize, usize)> = None; // (base, neurons) of the layer below
-    for (index, layer) in network.layers().iter().enumerate() {
-        let n = layer.neurons;
-        let range = base..base + n;
-        let f = &layer.fixed;
-        let acc = &mut current[range.clone()];
-        match (previous, f.input.by_source) {
-            (None, Weights::I16(w)) => add_input_projection(acc, &quantized[..inputs], w, f.input.shift),
-            (None, Weights::I8(w)) => add_input_projection(acc, &quantized[..inputs], w, f.input.shift),
-            (Some((below, below_n)), weights) => add_spike_rows::<EVENT>(
-                acc,
-                &active[below..below + active_len[index - 1]],
-                &masks[below..below + below_n],
-                weights,
-                f.input.shift,
-            ),
+    #[inline(always)]
+    fn readout<const EVENT: bool>(network: &Network<'_>, active: &[u16], masks: &[i32], output: &mut Signals) {
+        let mut sums = [0i32; MAX_IO];
+        let y_q = &mut sums[..network.outputs()];
+        Self::add_spike_rows::<EVENT>(y_q, active, masks, network.fixed.readout);
+        let unit = 1.0 / (1u64 << network.fixed.readout_frac_bits) as f32;
+        for ((y, q), c) in output.iter_mut().zip(y_q.iter()).zip(network.output_scale) {
+            *y = *q as f32 * unit / c;
         }
-        if let Some(recurrent) = f.recurrent {
-            add_spike_rows::<EVENT>(
-                acc,
-                &active[base..base + active_len[index]],
-                &masks[range.clone()],
-                recurrent.by_source,
-                recurrent.shift,
-            );
-        }
-        active_len[index] = fire::<EVENT>(
-            f,
-            &mut current[range.clone()],
-            &mut voltage[range.clone()],
-            &mut masks[range.clone()],
-            &mut active[range],
-        );
-        previous = Some((base, n));
-        base += n;
-    }
-    let (last_base, last_n) = previous.unwrap_or((0, 0));
-    let last = network.layers().len().saturating_sub(1);
-    let mut sums = [0i32; MAX_IO];
-    let y_q = &mut sums[..network.outputs()];
-    add_spike_rows::<EVENT>(
-        y_q,
-        &active[last_base..last_base + active_len[last]],
-        &masks[last_base..last_base + last_n],
-        fixed.readout.by_source,
-        fixed.readout.shift,
-    );
-    let unit = 1.0 / (1u64 << fixed.readout_frac_bits) as f32;
-    for ((y, q), c) in output.iter_mut().zip(y_q.iter()).zip(network.output_scale) {
-        *y = *q as f32 * unit / c;
     }
 }
 
@@ -275,7 +249,7 @@ spiking_runtime!(
     FixedDenseSnn,
     NeuronKind::FixedSpiking,
     i32,
-    fixed_step::<false, S>
+    lif_step::<Fixed, false, S>
 );
 
 spiking_runtime!(
@@ -284,7 +258,7 @@ spiking_runtime!(
     FixedEventSnn,
     NeuronKind::FixedSpiking,
     i32,
-    fixed_step::<true, S>
+    lif_step::<Fixed, true, S>
 );
 
 #[cfg(test)]

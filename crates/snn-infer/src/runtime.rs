@@ -61,12 +61,11 @@ impl<R: NetworkRuntime + ?Sized> NetworkRuntime for alloc::boxed::Box<R> {
     }
 }
 
-pub(crate) fn scale_input<'b>(network: &Network<'_>, input: &Signals, scaled: &'b mut Signals) -> &'b [f32] {
-    let n = network.inputs();
-    for ((s, x), c) in scaled[..n].iter_mut().zip(input).zip(network.input_scale) {
+/// `x·c_x` of the network's inputs, into `scaled` (its `inputs()` long).
+fn scale_input(network: &Network<'_>, input: &Signals, scaled: &mut [f32]) {
+    for ((s, x), c) in scaled.iter_mut().zip(input).zip(network.input_scale) {
         *s = x * c;
     }
-    &scaled[..n]
 }
 
 fn unscale_output(network: &Network<'_>, output: &mut [f32]) {
@@ -274,67 +273,147 @@ impl<V: StateValue> LifStorage for LifVecs<V> {
     }
 }
 
-/// The LIF update of one layer once this step's input and recurrent currents are added
-/// to `current`: `v = β·v + i`, spike where `v > θ`. The voltage is kept after the hard
-/// reset (0 where it spiked), which is `β·v·(1 − s)` of the next step; the current is kept
-/// already leaked (`α·i`), ready for the next step's rows. The 0/1 spike values are kept
-/// only for the dense runtime (`EVENT = false`), which multiplies by them.
-#[inline(always)]
-fn fire<const EVENT: bool>(
-    layer: &Layer<'_>,
-    current: &mut [f32],
-    voltage: &mut [f32],
-    spikes: &mut [f32],
-    active: &mut [u16],
-) -> usize {
-    let mut count = 0;
-    let mut update = |k: usize, i: &mut f32, v: &mut f32, s: &mut f32, alpha: f32, beta: f32, theta: f32| {
-        let potential = beta * *v + *i;
-        let spike = potential > theta;
-        *v = if spike { 0.0 } else { potential };
-        if !EVENT {
-            *s = if spike { 1.0 } else { 0.0 };
-        }
-        *i *= alpha;
-        if spike {
-            if let Some(slot) = active.get_mut(count) {
-                *slot = k as u16;
-            }
-            count += 1;
-        }
-    };
-    // Four neurons at a time: one pointer step per array for four updates.
-    let (i4, i_tail) = current.as_chunks_mut::<4>();
-    let (v4, v_tail) = voltage.as_chunks_mut::<4>();
-    let (s4, s_tail) = spikes.as_chunks_mut::<4>();
-    let (a4, a_tail) = layer.current_leak.as_chunks::<4>();
-    let (b4, b_tail) = layer.voltage_leak.as_chunks::<4>();
-    let (t4, t_tail) = layer.threshold.as_chunks::<4>();
-    let blocks = i4.iter_mut().zip(v4.iter_mut()).zip(s4.iter_mut()).zip(a4.iter().zip(b4).zip(t4));
-    for (block, (((i, v), s), ((a, b), t))) in blocks.enumerate() {
-        for j in 0..4 {
-            update(4 * block + j, &mut i[j], &mut v[j], &mut s[j], a[j], b[j], t[j]);
-        }
-    }
-    let first = 4 * i4.len();
-    let tail =
-        i_tail.iter_mut().zip(v_tail.iter_mut()).zip(s_tail.iter_mut()).zip(a_tail.iter().zip(b_tail).zip(t_tail));
-    for (k, (((i, v), s), ((a, b), t))) in tail.enumerate() {
-        update(first + k, i, v, s, *a, *b, *t);
-    }
-    count
+/// The arithmetic of one spiking format (`f32`, or fixed point in [`crate::fixed`]): what a
+/// step does within a layer. [`lif_step`] walks the layers with it, one walk for both.
+pub(crate) trait LifArithmetic {
+    /// A neuron's current and voltage.
+    type Value: StateValue;
+    /// One network input as the first layer's projection takes it.
+    type Input: Copy;
+    const NO_INPUT: Self::Input;
+    /// A weight matrix by source, as the artifact holds it.
+    type Matrix<'a>: Copy;
+    /// The network's physical inputs as the first layer takes them.
+    fn prepare(network: &Network<'_>, input: &Signals, prepared: &mut [Self::Input]);
+    /// `acc +=` the first layer's projection of the prepared inputs.
+    fn add_input(layer: &Layer<'_>, acc: &mut [Self::Value], x: &[Self::Input]);
+    fn input_matrix<'a>(layer: &Layer<'a>) -> Self::Matrix<'a>;
+    fn recurrent_matrix<'a>(layer: &Layer<'a>) -> Option<Self::Matrix<'a>>;
+    /// `acc +=` the rows of the sources that spiked: the listed ones (`EVENT`), or every
+    /// source by its spike value.
+    fn add_spike_rows<const EVENT: bool>(
+        acc: &mut [Self::Value],
+        active: &[u16],
+        spikes: &[Self::Value],
+        matrix: Self::Matrix<'_>,
+    );
+    /// The LIF update of one layer once its projections are added; returns its spike count.
+    fn fire<const EVENT: bool>(
+        layer: &Layer<'_>,
+        current: &mut [Self::Value],
+        voltage: &mut [Self::Value],
+        spikes: &mut [Self::Value],
+        active: &mut [u16],
+    ) -> usize;
+    /// The physical outputs from the last layer's spikes.
+    fn readout<const EVENT: bool>(network: &Network<'_>, active: &[u16], spikes: &[Self::Value], output: &mut Signals);
 }
 
-/// One step of a spiking network; `EVENT` picks the event-driven projections.
-fn spiking_step<const EVENT: bool, S: LifStorage<Value = f32>>(
+/// The `f32` format.
+pub(crate) struct F32;
+
+impl LifArithmetic for F32 {
+    type Value = f32;
+    type Input = f32;
+    const NO_INPUT: f32 = 0.0;
+    type Matrix<'a> = &'a [f32];
+
+    fn prepare(network: &Network<'_>, input: &Signals, prepared: &mut [f32]) {
+        scale_input(network, input, prepared);
+    }
+
+    #[inline(always)]
+    fn add_input(layer: &Layer<'_>, acc: &mut [f32], x: &[f32]) {
+        add_rows_dense(acc, x, layer.input_by_source);
+    }
+
+    fn input_matrix<'a>(layer: &Layer<'a>) -> &'a [f32] {
+        layer.input_by_source
+    }
+
+    fn recurrent_matrix<'a>(layer: &Layer<'a>) -> Option<&'a [f32]> {
+        layer.recurrent_by_source
+    }
+
+    #[inline(always)]
+    fn add_spike_rows<const EVENT: bool>(acc: &mut [f32], active: &[u16], spikes: &[f32], matrix: &[f32]) {
+        if EVENT { add_rows_listed(acc, active, matrix) } else { add_rows_dense(acc, spikes, matrix) }
+    }
+
+    /// The LIF update of one layer once this step's input and recurrent currents are added
+    /// to `current`: `v = β·v + i`, spike where `v > θ`. The voltage is kept after the hard
+    /// reset (0 where it spiked), which is `β·v·(1 − s)` of the next step; the current is kept
+    /// already leaked (`α·i`), ready for the next step's rows. The 0/1 spike values are kept
+    /// only for the dense runtime (`EVENT = false`), which multiplies by them.
+    #[inline(always)]
+    fn fire<const EVENT: bool>(
+        layer: &Layer<'_>,
+        current: &mut [f32],
+        voltage: &mut [f32],
+        spikes: &mut [f32],
+        active: &mut [u16],
+    ) -> usize {
+        let mut count = 0;
+        let mut update = |k: usize, i: &mut f32, v: &mut f32, s: &mut f32, alpha: f32, beta: f32, theta: f32| {
+            let potential = beta * *v + *i;
+            let spike = potential > theta;
+            *v = if spike { 0.0 } else { potential };
+            if !EVENT {
+                *s = if spike { 1.0 } else { 0.0 };
+            }
+            *i *= alpha;
+            if spike {
+                if let Some(slot) = active.get_mut(count) {
+                    *slot = k as u16;
+                }
+                count += 1;
+            }
+        };
+        // Four neurons at a time: one pointer step per array for four updates.
+        let (i4, i_tail) = current.as_chunks_mut::<4>();
+        let (v4, v_tail) = voltage.as_chunks_mut::<4>();
+        let (s4, s_tail) = spikes.as_chunks_mut::<4>();
+        let (a4, a_tail) = layer.current_leak.as_chunks::<4>();
+        let (b4, b_tail) = layer.voltage_leak.as_chunks::<4>();
+        let (t4, t_tail) = layer.threshold.as_chunks::<4>();
+        let blocks = i4.iter_mut().zip(v4.iter_mut()).zip(s4.iter_mut()).zip(a4.iter().zip(b4).zip(t4));
+        for (block, (((i, v), s), ((a, b), t))) in blocks.enumerate() {
+            for j in 0..4 {
+                update(4 * block + j, &mut i[j], &mut v[j], &mut s[j], a[j], b[j], t[j]);
+            }
+        }
+        let first = 4 * i4.len();
+        let tail =
+            i_tail.iter_mut().zip(v_tail.iter_mut()).zip(s_tail.iter_mut()).zip(a_tail.iter().zip(b_tail).zip(t_tail));
+        for (k, (((i, v), s), ((a, b), t))) in tail.enumerate() {
+            update(first + k, i, v, s, *a, *b, *t);
+        }
+        count
+    }
+
+    #[inline(always)]
+    fn readout<const EVENT: bool>(network: &Network<'_>, active: &[u16], spikes: &[f32], output: &mut Signals) {
+        let y = &mut output[..network.outputs()];
+        y.fill(0.0);
+        Self::add_spike_rows::<EVENT>(y, active, spikes, network.readout_by_source);
+        unscale_output(network, y);
+    }
+}
+
+/// One step of a spiking network in format `A`; `EVENT` picks the event-driven projections.
+/// Onto each layer's already leaked current: the input projection (dense for the network's
+/// real-valued input, by spike otherwise), then the layer's own spikes of the previous step
+/// through R; then the LIF update; last the readout of the last layer's spikes.
+pub(crate) fn lif_step<A: LifArithmetic, const EVENT: bool, S: LifStorage<Value = A::Value>>(
     network: &Network<'_>,
     storage: &mut S,
     active_len: &mut [usize; MAX_LAYERS],
     input: &Signals,
     output: &mut Signals,
 ) {
-    let mut scaled = [0.0_f32; MAX_IO];
-    let x = scale_input(network, input, &mut scaled);
+    let mut prepared = [A::NO_INPUT; MAX_IO];
+    let x = &mut prepared[..network.inputs()];
+    A::prepare(network, input, x);
     let (current, voltage, spikes, active) = storage.parts();
     let mut base = 0;
     let mut previous: Option<(usize, usize)> = None; // (base, neurons) of the layer below
@@ -342,24 +421,19 @@ fn spiking_step<const EVENT: bool, S: LifStorage<Value = f32>>(
         let n = layer.neurons;
         let range = base..base + n;
         let acc = &mut current[range.clone()];
-        // Onto the already leaked current: the input projection (dense for real-valued
-        // input, by spike otherwise), then the layer's own spikes of the previous step
-        // through R.
         match previous {
-            None => add_rows_dense(acc, x, layer.input_by_source),
-            Some((below, _)) if EVENT => {
-                add_rows_listed(acc, &active[below..below + active_len[index - 1]], layer.input_by_source)
-            }
-            Some((below, below_n)) => add_rows_dense(acc, &spikes[below..below + below_n], layer.input_by_source),
+            None => A::add_input(layer, acc, x),
+            Some((below, below_n)) => A::add_spike_rows::<EVENT>(
+                acc,
+                &active[below..below + active_len[index - 1]],
+                &spikes[below..below + below_n],
+                A::input_matrix(layer),
+            ),
         }
-        if let Some(recurrent) = layer.recurrent_by_source {
-            if EVENT {
-                add_rows_listed(acc, &active[base..base + active_len[index]], recurrent);
-            } else {
-                add_rows_dense(acc, &spikes[range.clone()], recurrent);
-            }
+        if let Some(recurrent) = A::recurrent_matrix(layer) {
+            A::add_spike_rows::<EVENT>(acc, &active[base..base + active_len[index]], &spikes[range.clone()], recurrent);
         }
-        active_len[index] = fire::<EVENT>(
+        active_len[index] = A::fire::<EVENT>(
             layer,
             &mut current[range.clone()],
             &mut voltage[range.clone()],
@@ -369,17 +443,14 @@ fn spiking_step<const EVENT: bool, S: LifStorage<Value = f32>>(
         previous = Some((base, n));
         base += n;
     }
-    // Readout of the last layer's spikes.
     let (last_base, last_n) = previous.unwrap_or((0, 0));
-    let y = &mut output[..network.outputs()];
-    y.fill(0.0);
-    if EVENT {
-        let last = network.layers().len().saturating_sub(1);
-        add_rows_listed(y, &active[last_base..last_base + active_len[last]], network.readout_by_source);
-    } else {
-        add_rows_dense(y, &spikes[last_base..last_base + last_n], network.readout_by_source);
-    }
-    unscale_output(network, y);
+    let last = network.layers().len().saturating_sub(1);
+    A::readout::<EVENT>(
+        network,
+        &active[last_base..last_base + active_len[last]],
+        &spikes[last_base..last_base + last_n],
+        output,
+    );
 }
 
 pub(crate) fn reset_lif<S: LifStorage>(storage: &mut S, active_len: &mut [usize; MAX_LAYERS]) {
@@ -477,7 +548,7 @@ spiking_runtime!(
     DenseSnn,
     NeuronKind::Spiking,
     f32,
-    spiking_step::<false, S>
+    lif_step::<F32, false, S>
 );
 
 spiking_runtime!(
@@ -486,7 +557,7 @@ spiking_runtime!(
     EventSnn,
     NeuronKind::Spiking,
     f32,
-    spiking_step::<true, S>
+    lif_step::<F32, true, S>
 );
 
 /// Where the ANN runtime keeps its hidden values: `(hidden, pre-activations)`.
@@ -585,7 +656,9 @@ impl<S: AnnStorage> NetworkRuntime for DenseAnn<'_, S> {
     fn step(&mut self, input: &Signals, output: &mut Signals) {
         let network = &self.network;
         let mut scaled = [0.0_f32; MAX_IO];
-        let x = scale_input(network, input, &mut scaled);
+        let x = &mut scaled[..network.inputs()];
+        scale_input(network, input, x);
+        let x: &[f32] = x;
         // The recurrence needs the previous values while the new ones are summed: the
         // pre-activations go to their own buffer.
         let (hidden, pre) = self.storage.parts();
