@@ -7,15 +7,17 @@
 //!
 //! `cargo bench -p snn-train --bench runtime [SNN_ARTIFACT [ANN_ARTIFACT]]`; defaults
 //! `artifacts/snn-cascade.snn` and `artifacts/ann-cascade.snn` (skipped when absent); the
-//! CPG, servos and failsafe are the artifacts' own.
+//! SNN artifact may be `f32` or fixed-point (`export --quantize`); the CPG, servos and
+//! failsafe are the artifacts' own.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use snn_infer::artifact::{ArtifactBuf, Network};
+use snn_infer::artifact::{ArtifactBuf, Network, NeuronKind};
+use snn_infer::fixed::FixedEventSnn;
 use snn_infer::onboard::OnboardConfig;
 use snn_infer::profile::{Feed, Flight, NetworkProfile, profile_network, threshold_factor_for_rate};
-use snn_infer::runtime::{EventSnn, LifVecs};
+use snn_infer::runtime::{EventSnn, LifVecs, NetworkRuntime};
 use snn_train::deployment::Deployed;
 use snn_train::lab::onboard::{CascadeCost, Nanoseconds, STEPS, cascade_cost, parity_rows};
 
@@ -51,7 +53,12 @@ fn leaked_network(bytes: Vec<u8>) -> Result<Network<'static>, String> {
 /// The fastest of a few runs of `network` alone over its recorded inputs.
 fn fastest_network(network: Network<'_>, flight: &Flight<'_>, feed: Feed, input_gain: f32) -> NetworkProfile {
     let mut clock = Nanoseconds(Instant::now());
-    let mut runtime = EventSnn::new(network, LifVecs::new(network.hidden_neurons())).expect("sizes from the artifact");
+    let n = network.hidden_neurons();
+    let mut runtime: Box<dyn NetworkRuntime + '_> = if network.kind == NeuronKind::FixedSpiking {
+        Box::new(FixedEventSnn::new(network, LifVecs::new(n)).expect("sizes from the artifact"))
+    } else {
+        Box::new(EventSnn::new(network, LifVecs::new(n)).expect("sizes from the artifact"))
+    };
     (0..REPETITIONS)
         .map(|_| profile_network(&mut runtime, flight, feed, input_gain, flight.steps(), &mut clock))
         .min_by_key(|p| p.ticks_per_step)
@@ -64,7 +71,10 @@ fn rate_sweep(
     onboard: &OnboardConfig,
     flight: &Flight<'_>,
 ) -> Result<(), String> {
-    println!("event-driven SNN across spike rates (thresholds scaled, i.e. weights divided, to reach each rate):");
+    let kind = if estimator.kind == NeuronKind::FixedSpiking { "fixed " } else { "" };
+    println!(
+        "{kind}event-driven SNN across spike rates (thresholds scaled, i.e. weights divided, to reach each rate):"
+    );
     for target in [0u32, 50, 100, 200] {
         let mut parts = Vec::new();
         for (network, feed) in [(estimator, Feed::Estimator), (controller, Feed::Controller)] {
