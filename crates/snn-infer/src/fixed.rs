@@ -347,6 +347,17 @@ mod tests {
         assert_eq!(event.storage().state(), (&[9, 11][..], &[0, 0][..]));
         assert_eq!(dense.storage().state(), event.storage().state());
         assert_eq!((event.activity(0), dense.activity(0)), (2, 2));
+        // At the threshold exactly, no spike: x = 2 gives x_q = 16, so neuron 0's first
+        // potential is 16 = θ; it fires a step later (8 + 8 + 16 = 32).
+        for runtime in [&mut dense as &mut dyn NetworkRuntime, &mut event] {
+            runtime.reset();
+            let mut y = [0.0_f32; MAX_IO];
+            runtime.step(&signals(&[2.0]), &mut y);
+            assert_eq!(runtime.spiked(0), &[] as &[u16]);
+            runtime.step(&signals(&[2.0]), &mut y);
+            assert_eq!(runtime.spiked(0), &[0]);
+        }
+        assert_eq!(event.storage().state().1, dense.storage().state().1);
     }
 
     #[test]
