@@ -6,7 +6,8 @@
 //!   the fused recurrent kernels they run on ([`kernel`], wrapped as autodiff operations
 //!   in [`fused`]), the windows they learn from ([`dataset`]), the loss ([`loss`]),
 //!   training by BPTT with its checkpoints ([`train`]) and run configs ([`config`]),
-//!   export to the snn-infer artifact with its parity proof ([`export`]), and a cascade as
+//!   export to the snn-infer artifact with its parity proof ([`export`]; in fixed point through
+//!   [`quantize`]), and a cascade as
 //!   deployed ([`deployment`]: an exported artifact loaded and checked, and the one
 //!   constructor of its onboard networks).
 //! - **The lab** ([`lab`]): the application that runs experiments with the library — the
