@@ -424,11 +424,8 @@ fn one_step(fixed: artifact::Network<'_>, trained: artifact::Network<'_>, trace:
         for (y, e) in output.iter().zip(&expected).take(trace.output_count) {
             agreement.output(*y, *e);
         }
-        for (l, layer) in fixed.layers().iter().enumerate() {
-            let mut fired = vec![false; layer.neurons];
-            reference.spiked(l).iter().for_each(|&i| fired[i as usize] = true);
-            agreement.layer(&fired, quantized.spiked(l));
-        }
+        // The twin fires the trace's spikes (the f32 check, exact, comes first).
+        agreement.spikes(&quantized, trace, k);
     }
     Ok(agreement.finish())
 }
