@@ -83,6 +83,23 @@ pub struct TrainConfig {
     #[serde(default, skip_serializing_if = "SparsityConfig::is_unset")]
     pub sparsity: SparsityConfig,
     pub optimizer: OptimizerConfig,
+    /// A second phase after `epochs` (off when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fine_tune: Option<FineTuneConfig>,
+}
+
+/// `[fine_tune]`: after `epochs`, training goes on from the best epoch's weights (with a fresh
+/// optimiser) for `epochs` more at `learning_rate`, its loss the config's plus `[fine_tune.integral]`;
+/// the best epoch of this phase, by that loss, is the run's best. The integral term trained
+/// from the start slows everything else down (measured, README); added to a trained network
+/// it removes drift at no cost to the other outputs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FineTuneConfig {
+    /// Epochs of the phase (0: no phase).
+    pub epochs: usize,
+    pub learning_rate: f64,
+    pub integral: crate::loss::IntegralLoss,
 }
 
 fn default_backend() -> BackendKind {
@@ -142,6 +159,18 @@ impl TrainConfig {
         }
         if !(l.pearson_weight.is_finite() && l.pearson_weight >= 0.0) {
             return key("loss.pearson_weight", "finite and ≥ 0");
+        }
+        let targets = self.data.targets.len();
+        let integrals = l.integral.iter().map(|i| (i, "loss.integral"));
+        for (integral, section) in integrals.chain(self.fine_tune.iter().map(|f| (&f.integral, "fine_tune.integral"))) {
+            integral
+                .validate(targets, section)
+                .map_err(|(k, expected)| Error::key(path, k, format!("must be {expected}")))?;
+        }
+        if let Some(fine_tune) = &self.fine_tune
+            && !(fine_tune.learning_rate.is_finite() && fine_tune.learning_rate > 0.0)
+        {
+            return key("fine_tune.learning_rate", "finite and > 0");
         }
         let spiking = self.model.neuron == crate::model::NeuronKind::Spiking;
         self.sparsity

@@ -34,15 +34,12 @@ use crate::error::{Error, Result};
 use crate::kernel::transpose;
 use crate::model::{HiddenLayer, Network, NeuronKind};
 use crate::quantize::Width;
+use crate::train::to_host;
 
 /// Minimum length of the parity flight.
 pub const PARITY_STEPS: usize = 2500;
 pub use snn_infer::profile::PARITY_TOLERANCE;
 use snn_infer::profile::worse_error;
-
-fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().try_into_vec::<f32>().expect("f32 tensors")
-}
 
 fn channels(resolved: &Resolved, names: &[String], key: &str) -> Result<Vec<Channel>> {
     names
@@ -100,19 +97,19 @@ pub fn network_spec(resolved: &Resolved, model: &Network) -> Result<NetworkSpec>
                 let (a_i, a_v, theta) = l.constants();
                 LayerSpec {
                     neurons: n,
-                    input_by_source: transpose(&host(l.input_weight.val()), n, fan_in),
-                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| transpose(&host(r.val()), n, n)),
-                    current_leak: host(a_i),
-                    voltage_leak: host(a_v),
-                    threshold: host(theta),
+                    input_by_source: transpose(&to_host(l.input_weight.val()), n, fan_in),
+                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| transpose(&to_host(r.val()), n, n)),
+                    current_leak: to_host(a_i),
+                    voltage_leak: to_host(a_v),
+                    threshold: to_host(theta),
                 }
             }
             HiddenLayer::Relu(l) => {
                 let [n, fan_in] = l.input_weight.val().dims();
                 LayerSpec {
                     neurons: n,
-                    input_by_source: transpose(&host(l.input_weight.val()), n, fan_in),
-                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| transpose(&host(r.val()), n, n)),
+                    input_by_source: transpose(&to_host(l.input_weight.val()), n, fan_in),
+                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| transpose(&to_host(r.val()), n, n)),
                     current_leak: Vec::new(),
                     voltage_leak: Vec::new(),
                     threshold: Vec::new(),
@@ -131,7 +128,7 @@ pub fn network_spec(resolved: &Resolved, model: &Network) -> Result<NetworkSpec>
         input_scale: data.input_scale.clone(),
         output_scale: data.target_scale.clone(),
         layers,
-        readout_by_source: transpose(&host(model.readout.val()), outputs, last),
+        readout_by_source: transpose(&to_host(model.readout.val()), outputs, last),
     })
 }
 
@@ -170,9 +167,9 @@ fn burn_trace(resolved: &Resolved, model: &Network, inputs: Vec<f32>, steps: usi
     let x = Tensor::<3>::from_data(TensorData::new(scaled, [1, steps, ni]), &device);
     let forward = model.valid().forward_with(x, crate::model::Loop::Fused);
     let outputs: Vec<f32> =
-        host(forward.output).iter().enumerate().map(|(k, y)| y / data.target_scale[k % no]).collect();
+        to_host(forward.output).iter().enumerate().map(|(k, y)| y / data.target_scale[k % no]).collect();
     let layers = forward.hidden.len();
-    let hidden: Vec<Vec<f32>> = forward.hidden.into_iter().map(host).collect();
+    let hidden: Vec<Vec<f32>> = forward.hidden.into_iter().map(to_host).collect();
     let layer_sizes: Vec<usize> = hidden.iter().map(|h| h.len() / steps).collect();
     let mut activity = vec![0u32; steps * layers];
     let mut fired = Vec::with_capacity(steps * layer_sizes.iter().sum::<usize>());
@@ -192,6 +189,13 @@ pub struct Parity {
     pub steps: usize,
     pub estimator: Trace,
     pub controller: Option<Trace>,
+}
+
+impl Parity {
+    /// The estimator's trace, then the controller's.
+    pub fn traces(&self) -> Vec<&Trace> {
+        std::iter::once(&self.estimator).chain(self.controller.as_ref()).collect()
+    }
 }
 
 /// Runs the trained models as the onboard cascade would, over `log`.
@@ -249,7 +253,7 @@ pub fn write_parity(
 ) -> Result<()> {
     write_atomically(path, |out| {
         let io = |e| Error::io(path, e);
-        let traces: Vec<&Trace> = std::iter::once(&parity.estimator).chain(parity.controller.as_ref()).collect();
+        let traces = parity.traces();
         let mut header = vec!["step".to_owned(), "ref_pitch_deg".to_owned(), "ref_yaw_deg".to_owned()];
         for ((prefix, inputs, targets), trace) in names.iter().zip(&traces) {
             header.extend(inputs.iter().map(|n| format!("{prefix}_in_{n}")));
@@ -638,6 +642,8 @@ pub struct ExportReport {
     pub f32_artifact_bytes: usize,
     /// Weight width of a quantised export.
     pub quantized: Option<Width>,
+    /// What pruning removed, when the export pruned.
+    pub pruning: Option<Pruning>,
     pub flight: String,
     pub results: Vec<RuntimeParity>,
 }
@@ -646,6 +652,58 @@ impl ExportReport {
     pub fn passes(&self) -> bool {
         self.results.iter().all(RuntimeParity::passes)
     }
+}
+
+/// What pruning did to an export ([`crate::prune`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pruning {
+    pub threshold: f32,
+    /// The unpruned networks' `f32` artifact.
+    pub unpruned_artifact_bytes: usize,
+    pub networks: Vec<PrunedNetwork>,
+}
+
+/// One network's pruning: neurons per layer, and how far the pruned network's outputs are
+/// from the unpruned one's over the parity flight (the controller's on the inputs each
+/// cascade feeds it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PrunedNetwork {
+    pub network: &'static str,
+    pub neurons_before: Vec<usize>,
+    pub neurons_after: Vec<usize>,
+    /// Physical units (°, °/s).
+    pub max_difference: f32,
+    pub rms_difference: f32,
+}
+
+/// Largest and RMS difference between two traces' outputs.
+fn output_difference(pruned: &Trace, unpruned: &Trace) -> (f32, f32) {
+    let mut agreement = Agreement::default();
+    for (y, e) in pruned.outputs.iter().zip(&unpruned.outputs) {
+        agreement.output(*y, *e);
+    }
+    let closeness = agreement.finish();
+    (closeness.max_error, closeness.rms_error)
+}
+
+/// Pruning at an export: the threshold, and where it was set (file and key, or program and
+/// flag) for the error when it would empty a layer.
+#[derive(Debug, Clone, Copy)]
+pub struct PruneAt<'a> {
+    pub threshold: f32,
+    pub set_in: (&'a Path, &'a str),
+}
+
+/// How to export.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ExportOptions<'a> {
+    /// The parity flight (default: the first test flight of the estimator's dataset with
+    /// every channel and ≥ [`PARITY_STEPS`] rows).
+    pub flight: Option<&'a Path>,
+    /// Fixed-point weights of this width ([`crate::quantize`]).
+    pub quantize: Option<Width>,
+    /// Remove the neurons that do not matter first ([`crate::prune`]).
+    pub prune: Option<PruneAt<'a>>,
 }
 
 /// The first test flight of `resolved`'s dataset that has every channel of both networks and
@@ -679,17 +737,18 @@ fn default_flight(configs: &[&Resolved]) -> Result<(String, FlightLog)> {
 /// Exports the trained estimator (and controller) of the configs' runs, with `stack`'s
 /// onboard configuration, and checks every runtime against the parity vector; only when all
 /// pass are the artifact (`out`), the parity vector and the parity flight written (see the
-/// module docs). With `quantize`, the artifact holds the networks in fixed point
-/// ([`crate::quantize`]): the `f32` export is checked first (exactly), then the fixed-point
-/// runtimes against the same trained outputs. The report says whether they passed.
+/// module docs). With `options.prune`, the networks lose the neurons that do not matter on
+/// their training data first ([`crate::prune`]), and the pruned networks are what every
+/// check holds the runtimes to. With `options.quantize`, the artifact holds the networks in
+/// fixed point ([`crate::quantize`]): the `f32` export is checked first (exactly), then the
+/// fixed-point runtimes against the same trained outputs. The report says whether they passed.
 pub fn export(
     estimator: &Resolved,
     controller: Option<&Resolved>,
     checkpoint: crate::train::Which,
     out: &Path,
-    flight: Option<&Path>,
     stack: &StackConfig,
-    quantize: Option<Width>,
+    options: ExportOptions,
 ) -> Result<ExportReport> {
     let load = |r: &Resolved| {
         crate::train::load_weights(
@@ -703,28 +762,12 @@ pub fn export(
     if let Some(c) = controller {
         input_sources(c, false)?;
     }
-    let estimator_model = load(estimator)?;
-    let controller_model = controller.map(load).transpose()?;
-    let mut specs = vec![network_spec(estimator, &estimator_model)?];
-    if let (Some(c), Some(m)) = (controller, &controller_model) {
-        specs.push(network_spec(c, m)?);
-    }
-    let f32_bytes = artifact::build(&stack.onboard(), &specs);
-    let fixed_bytes = match quantize {
-        Some(width) => {
-            let mut fixed = Vec::with_capacity(specs.len());
-            for (spec, config) in specs.iter().zip(std::iter::once(estimator).chain(controller)) {
-                let quantized = crate::quantize::quantize(spec, width).map_err(|e| {
-                    Error::key(&config.path, "model", format!("cannot be quantised to {}: {e}", width.name()))
-                })?;
-                fixed.push(quantized);
-            }
-            Some(artifact::build(&stack.onboard(), &fixed))
-        }
-        None => None,
-    };
     let configs: Vec<&Resolved> = std::iter::once(estimator).chain(controller).collect();
-    let (flight_name, log) = match flight {
+    let mut models = vec![load(estimator)?];
+    if let Some(c) = controller {
+        models.push(load(c)?);
+    }
+    let (flight_name, log) = match options.flight {
         Some(path) => (path.display().to_string(), FlightLog::read(path)?),
         None => default_flight(&configs)?,
     };
@@ -734,12 +777,57 @@ pub fn export(
             format!("has {} rows; a parity vector needs ≥ {PARITY_STEPS}", log.len()),
         ));
     }
-    let parity = parity_vector(
-        (estimator, &estimator_model),
-        controller.zip(controller_model.as_ref()),
-        &log,
-        stack.sample_period_s(),
-    )?;
+    let parity_of = |models: &[Network]| {
+        parity_vector((estimator, &models[0]), controller.zip(models.get(1)), &log, stack.sample_period_s())
+    };
+    let specs_of = |models: &[Network]| -> Result<Vec<NetworkSpec>> {
+        configs.iter().zip(models).map(|(config, model)| network_spec(config, model)).collect()
+    };
+    // Pruned: what was removed, and the unpruned networks' parity vector to compare with.
+    let mut unpruned = None;
+    if let Some(at) = options.prune {
+        let parity = parity_of(&models)?;
+        let bytes = artifact::build(&stack.onboard(), &specs_of(&models)?).len();
+        let mut neurons = Vec::with_capacity(models.len());
+        for ((config, model), name) in configs.iter().zip(models.iter_mut()).zip(["estimator", "controller"]) {
+            let activity = crate::prune::training_activity(config, model)?;
+            let device = config.config.backend.device(false);
+            let pruned = crate::prune::prune(model, &activity, at.threshold, &device).map_err(|e| {
+                Error::key(at.set_in.0, at.set_in.1, format!("{} on the {name}'s training data {e}", at.threshold))
+            })?;
+            neurons.push((name, pruned.neurons_before, pruned.kept.iter().map(Vec::len).collect::<Vec<_>>()));
+            *model = pruned.network;
+        }
+        unpruned = Some((at.threshold, bytes, neurons, parity));
+    }
+    let specs = specs_of(&models)?;
+    let f32_bytes = artifact::build(&stack.onboard(), &specs);
+    let quantize = options.quantize;
+    let fixed_bytes = match quantize {
+        Some(width) => {
+            let mut fixed = Vec::with_capacity(specs.len());
+            for (spec, config) in specs.iter().zip(&configs) {
+                let quantized = crate::quantize::quantize(spec, width).map_err(|e| {
+                    Error::key(&config.path, "model", format!("cannot be quantised to {}: {e}", width.name()))
+                })?;
+                fixed.push(quantized);
+            }
+            Some(artifact::build(&stack.onboard(), &fixed))
+        }
+        None => None,
+    };
+    let parity = parity_of(&models)?;
+    let pruning = unpruned.map(|(threshold, unpruned_artifact_bytes, neurons, unpruned)| {
+        let networks = neurons
+            .into_iter()
+            .zip(parity.traces().into_iter().zip(unpruned.traces()))
+            .map(|((network, neurons_before, neurons_after), (pruned, unpruned))| {
+                let (max_difference, rms_difference) = output_difference(pruned, unpruned);
+                PrunedNetwork { network, neurons_before, neurons_after, max_difference, rms_difference }
+            })
+            .collect();
+        Pruning { threshold, unpruned_artifact_bytes, networks }
+    });
     let mut check = check_parity(&f32_bytes, &parity, &log, None)?;
     if let Some(fixed) = &fixed_bytes {
         let quantized = check_parity(fixed, &parity, &log, Some(&f32_bytes))?;
@@ -753,6 +841,7 @@ pub fn export(
         artifact_bytes: bytes.len(),
         f32_artifact_bytes: f32_bytes.len(),
         quantized: quantize,
+        pruning,
         flight: flight_name,
         results: check.results,
     };

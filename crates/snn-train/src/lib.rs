@@ -41,6 +41,7 @@ pub mod lab;
 pub mod loss;
 pub mod model;
 pub mod neuron;
+pub mod prune;
 pub mod quantize;
 pub mod simd;
 pub mod train;

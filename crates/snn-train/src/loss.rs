@@ -3,13 +3,16 @@
 //! Estimator: elementwise Huber (δ = 1) averaged over steps ≥ `warmup_steps` (the
 //! recurrent state starts from zero). Controllers: Huber over the whole window plus
 //! `λ·(1 − ρ)`, with ρ the Pearson correlation over time of each (window, channel), averaged.
-//! Either may add a spike-rate regulariser on the hidden layers ([`SparsityConfig`]).
+//! Either may add a spike-rate regulariser on the hidden layers ([`SparsityConfig`]), and a
+//! term on the running integral of the error of chosen channels ([`IntegralLoss`]): the
+//! cascade integrates the estimated yaw rate into the yaw, so a small bias there, which the
+//! per-step loss barely sees, is a drift.
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
 /// `[loss]` of a training config.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LossConfig {
     /// Steps at the start of each window left out of the loss.
@@ -17,14 +20,36 @@ pub struct LossConfig {
     pub huber_delta: f32,
     /// λ of the correlation term (0: Huber only).
     pub pearson_weight: f32,
+    /// The running-integral term (off when absent; not written out then, so the run identity
+    /// of a config without it is what it was before the section existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integral: Option<IntegralLoss>,
+}
+
+/// `[loss.integral]`: `Σ_c weight_c · mean_{windows, t} Huber(I_c(t))`, with
+/// `I_c(t) = step_s · Σ_{τ ≤ t} (ŷ_c(τ) − y_c(τ))` the running integral of channel `c`'s scaled
+/// error from the first scored step — for a yaw rate, the yaw error the cascade would
+/// accumulate, in scaled units (`c_y` per degree).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntegralLoss {
+    /// One weight per target channel (0: not integrated).
+    pub weight: Vec<f32>,
+    /// The time step of the integral: the data's sample period, s.
+    pub step_s: f32,
+}
+
+/// Elementwise Huber loss of `error`.
+fn huber_elements<const D: usize>(error: Tensor<D>, delta: f32) -> Tensor<D> {
+    let magnitude = error.abs();
+    // 0.5·q² + δ·(|e| − q) with q = min(|e|, δ): quadratic inside ±δ, linear outside.
+    let inside = magnitude.clone().clamp_max(delta);
+    inside.clone().powi_scalar(2).mul_scalar(0.5) + (magnitude - inside).mul_scalar(delta)
 }
 
 /// Mean elementwise Huber loss of `error`.
 pub fn huber<const D: usize>(error: Tensor<D>, delta: f32) -> Tensor<1> {
-    let magnitude = error.abs();
-    // 0.5·q² + δ·(|e| − q) with q = min(|e|, δ): quadratic inside ±δ, linear outside.
-    let inside = magnitude.clone().clamp_max(delta);
-    (inside.clone().powi_scalar(2).mul_scalar(0.5) + (magnitude - inside).mul_scalar(delta)).mean()
+    huber_elements(error, delta).mean()
 }
 
 /// Mean over windows and channels of the Pearson correlation over time of `[batch, steps,
@@ -43,11 +68,36 @@ impl LossConfig {
         let steps = prediction.dims()[1];
         let skip = self.warmup_steps.min(steps.saturating_sub(1));
         let (p, t) = (prediction.narrow(1, skip, steps - skip), target.narrow(1, skip, steps - skip));
-        let huber_term = huber(p.clone() - t.clone(), self.huber_delta);
-        if self.pearson_weight == 0.0 {
-            return huber_term;
+        let error = p.clone() - t.clone();
+        let mut total = huber(error.clone(), self.huber_delta);
+        if let Some(integral) = self.integral.as_ref().filter(|i| i.weight.iter().any(|w| *w > 0.0)) {
+            let [batch, scored, channels] = error.dims();
+            let running = error.cumsum(1).mul_scalar(integral.step_s);
+            let per_channel = huber_elements(running, self.huber_delta).sum_dim(1).sum_dim(0);
+            let weight = Tensor::<3>::from_data(
+                burn::tensor::TensorData::new(integral.weight.clone(), [1, 1, channels]),
+                &per_channel.device(),
+            );
+            total = total + (per_channel * weight).sum().div_scalar((batch * scored) as f32);
         }
-        huber_term + (pearson(p, t).neg() + 1.0).mul_scalar(self.pearson_weight)
+        if self.pearson_weight == 0.0 {
+            return total;
+        }
+        total + (pearson(p, t).neg() + 1.0).mul_scalar(self.pearson_weight)
+    }
+}
+
+impl IntegralLoss {
+    /// Checks the term against `targets` target channels; the bad key (under `section`, e.g.
+    /// `loss.integral`) and what it must be.
+    pub fn validate(&self, targets: usize, section: &str) -> Result<(), (String, String)> {
+        if self.weight.len() != targets || !self.weight.iter().all(|w| w.is_finite() && *w >= 0.0) {
+            return Err((format!("{section}.weight"), format!("one finite weight ≥ 0 per target channel ({targets})")));
+        }
+        if !(self.step_s.is_finite() && self.step_s > 0.0) {
+            return Err((format!("{section}.step_s"), "finite and > 0 (the data's sample period, s)".to_owned()));
+        }
+        Ok(())
     }
 }
 
@@ -187,14 +237,36 @@ mod tests {
         // Errors 9, 9, 0.5, −0.5 over four steps; with two warm-up steps only 0.125, 0.125.
         let p = tensor(vec![9.0, 9.0, 0.5, -0.5], [1, 4, 1]);
         let t = tensor(vec![0.0; 4], [1, 4, 1]);
-        let estimator = LossConfig { warmup_steps: 2, huber_delta: 1.0, pearson_weight: 0.0 };
+        let estimator = LossConfig { warmup_steps: 2, huber_delta: 1.0, pearson_weight: 0.0, integral: None };
         assert!((estimator.loss(p, t).into_scalar::<f32>() - 0.125).abs() < 1e-6);
         // Controller: prediction [1, 2, 3] vs target [3, 2, 1]: Huber (2, 0, 2 → 1.5, 0, 1.5)
         // mean 1, ρ = −1 → 1 + 0.5·(1 − (−1)) = 2.
-        let controller = LossConfig { warmup_steps: 0, huber_delta: 1.0, pearson_weight: 0.5 };
+        let controller = LossConfig { warmup_steps: 0, huber_delta: 1.0, pearson_weight: 0.5, integral: None };
         let p = tensor(vec![1.0, 2.0, 3.0], [1, 3, 1]);
         let t = tensor(vec![3.0, 2.0, 1.0], [1, 3, 1]);
         assert!((controller.loss(p, t).into_scalar::<f32>() - 2.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn integral_term_hand_computed() {
+        // Channel 0 errors 0.5, 0.5, −1.5 (after one warm-up step), channel 1 errors 2, 0, 0.
+        let p = tensor(vec![9.0, 9.0, 0.5, 2.0, 0.5, 0.0, -1.5, 0.0], [1, 4, 2]);
+        let t = tensor(vec![0.0; 8], [1, 4, 2]);
+        let integral = IntegralLoss { weight: vec![2.0, 0.0], step_s: 2.0 };
+        let config = LossConfig { warmup_steps: 1, huber_delta: 1.0, pearson_weight: 0.0, integral: Some(integral) };
+        // Per step: Huber of 0.5, 2, 0.5, 0, 1.5, 0 → 0.125, 1.5, 0.125, 0, 1, 0: mean 2.75 / 6.
+        // Channel 0's running integral 2·(0.5, 1, −0.5) = 1, 2, −1 → Huber 0.5, 1.5, 0.5,
+        // over 3 steps: 2.5 / 3, weighted 2.
+        let expected = 2.75 / 6.0 + 2.0 * 2.5 / 3.0;
+        let loss = config.loss(p, t).into_scalar::<f32>();
+        assert!((loss - expected).abs() < 1e-5, "{loss} against {expected}");
+        let integral = config.integral.unwrap();
+        assert_eq!(integral.validate(2, "loss.integral"), Ok(()));
+        assert_eq!(integral.validate(3, "loss.integral").unwrap_err().0, "loss.integral.weight");
+        let bad_step = IntegralLoss { weight: vec![1.0], step_s: 0.0 };
+        assert_eq!(bad_step.validate(1, "fine_tune.integral").unwrap_err().0, "fine_tune.integral.step_s");
+        let negative = IntegralLoss { weight: vec![-1.0], step_s: 0.01 };
+        assert_eq!(negative.validate(1, "loss.integral").unwrap_err().0, "loss.integral.weight");
     }
 
     #[test]

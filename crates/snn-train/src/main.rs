@@ -2,12 +2,13 @@
 //!
 //! `snn-train --config configs/est.toml [--resume]`
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use snn_train::config::TrainConfig;
+use snn_train::export::{ExportOptions, PruneAt};
 use snn_train::train::{EpochMetrics, Progress, Which, train};
 
 #[derive(Parser)]
@@ -65,6 +66,10 @@ enum Command {
         /// integer runtimes (cores without an FPU); checked against the trained networks.
         #[arg(long, value_enum)]
         quantize: Option<snn_train::quantize::Width>,
+        /// First remove the hidden neurons whose share of their layer's contribution on the
+        /// training data is at most SHARE (0: only those that never fire; without SHARE 1e-4).
+        #[arg(long, value_name = "SHARE", num_args = 0..=1)]
+        prune: Option<Option<f32>>,
     },
     /// The whole job in one command: generate data → import real logs → train → export with
     /// parity checks → evaluate the exported cascades → report. Unchanged stages are skipped.
@@ -179,13 +184,18 @@ fn main() -> ExitCode {
                 (None, None) => unreachable!("clap requires --config or --artifact"),
             }
         }
-        Some(Command::Export { estimator, controller, checkpoint, flight, stack, out, quantize }) => {
-            export(&estimator, controller.as_deref(), &checkpoint, flight.as_deref(), &stack, &out, quantize)
+        Some(Command::Export { estimator, controller, checkpoint, flight, stack, out, quantize, prune }) => {
+            let prune = prune.map(|share| PruneAt {
+                threshold: share.unwrap_or(snn_train::prune::DEFAULT_CONTRIBUTION_THRESHOLD),
+                set_in: (Path::new("snn-train"), "--prune"),
+            });
+            let options = ExportOptions { flight: flight.as_deref(), quantize, prune };
+            export(&estimator, controller.as_deref(), &checkpoint, &stack, &out, options)
         }
         None => match &cli.train.config {
             Some(config) => run_training(config, cli.train.resume, &cli.train.overrides),
             None => Err(snn_train::error::Error::file(
-                std::path::Path::new("snn-train"),
+                Path::new("snn-train"),
                 "give --config <file> to train, or a subcommand (see --help)",
             )),
         },
@@ -199,7 +209,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn which(config: &std::path::Path, checkpoint: &str) -> snn_train::error::Result<Which> {
+fn which(config: &Path, checkpoint: &str) -> snn_train::error::Result<Which> {
     match checkpoint {
         "best" => Ok(Which::Best),
         "latest" => Ok(Which::Latest),
@@ -211,20 +221,23 @@ fn which(config: &std::path::Path, checkpoint: &str) -> snn_train::error::Result
 }
 
 fn export(
-    estimator: &std::path::Path,
-    controller: Option<&std::path::Path>,
+    estimator: &Path,
+    controller: Option<&Path>,
     checkpoint: &str,
-    flight: Option<&std::path::Path>,
-    stack: &std::path::Path,
-    out: &std::path::Path,
-    quantize: Option<snn_train::quantize::Width>,
+    stack: &Path,
+    out: &Path,
+    options: ExportOptions,
 ) -> snn_train::error::Result<()> {
+    if let Some(at) = options.prune {
+        snn_train::prune::check_threshold(at.threshold).map_err(|expected| {
+            snn_train::error::Error::key(at.set_in.0, at.set_in.1, format!("must be {expected}"))
+        })?;
+    }
     let which = which(estimator, checkpoint)?;
     let estimator = TrainConfig::load(estimator, &[])?;
     let controller = controller.map(|c| TrainConfig::load(c, &[])).transpose()?;
     let stack_config: snn_infer::stack::StackConfig = datagen::config::load(stack, &[])?;
-    let report =
-        snn_train::export::export(&estimator, controller.as_ref(), which, out, flight, &stack_config, quantize)?;
+    let report = snn_train::export::export(&estimator, controller.as_ref(), which, out, &stack_config, options)?;
     println!(
         "{}, its parity vector {} and flight {}",
         report.artifact.display(),
@@ -236,7 +249,7 @@ fn export(
         println!(
             "parity: every f32 runtime within {:e} of the trained model{}",
             snn_train::export::PARITY_TOLERANCE,
-            if quantize.is_some() { ", every fixed-point one within its tolerance" } else { "" }
+            if options.quantize.is_some() { ", every fixed-point one within its tolerance" } else { "" }
         );
         Ok(())
     } else {
@@ -248,7 +261,7 @@ fn export(
     }
 }
 
-fn evaluate(config: &std::path::Path, checkpoint: &str, split: &str, logs: &[PathBuf]) -> snn_train::error::Result<()> {
+fn evaluate(config: &Path, checkpoint: &str, split: &str, logs: &[PathBuf]) -> snn_train::error::Result<()> {
     use datagen::dataset::Split;
     use snn_train::error::Error;
     let which = which(config, checkpoint)?;
@@ -293,8 +306,8 @@ fn evaluate(config: &std::path::Path, checkpoint: &str, split: &str, logs: &[Pat
 }
 
 fn evaluate_artifact(
-    artifact: &std::path::Path,
-    stack: &std::path::Path,
+    artifact: &Path,
+    stack: &Path,
     segment_s: f32,
     warmup_s: f32,
     logs: &[PathBuf],
@@ -343,11 +356,7 @@ impl snn_train::lab::pipeline::PipelineProgress for PipelineBar {
     }
 }
 
-fn pipeline(
-    config: &std::path::Path,
-    real_logs: Option<PathBuf>,
-    mut overrides: Vec<String>,
-) -> snn_train::error::Result<()> {
+fn pipeline(config: &Path, real_logs: Option<PathBuf>, mut overrides: Vec<String>) -> snn_train::error::Result<()> {
     if let Some(folder) = real_logs {
         // Relative to where the command runs, not to the config.
         let folder = std::path::absolute(&folder).map_err(|e| snn_train::error::Error::io(&folder, e))?;
@@ -377,7 +386,7 @@ fn training_bar() -> ProgressBar {
     )
 }
 
-fn run_training(config: &std::path::Path, resume: bool, overrides: &[String]) -> snn_train::error::Result<()> {
+fn run_training(config: &Path, resume: bool, overrides: &[String]) -> snn_train::error::Result<()> {
     TrainConfig::load(config, overrides).and_then(|resolved| {
         let progress = Bar { bar: training_bar(), targets: resolved.config.data.targets.clone() };
         let summary = train(&resolved, resume, &progress)?;

@@ -32,6 +32,9 @@ const MAGIC: &[u8; 8] = b"SNNCKPT1";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpochMetrics {
     pub epoch: usize,
+    /// 1, or 2 for a fine-tune epoch (whose loss has the fine-tune's terms).
+    #[serde(default = "first_phase")]
+    pub phase: usize,
     pub train_loss: f64,
     /// Over the validated datasets, weighted as they are sampled.
     pub validation_loss: f64,
@@ -89,6 +92,10 @@ pub struct TrainSummary {
     pub run_dir: PathBuf,
 }
 
+fn first_phase() -> usize {
+    1
+}
+
 /// Batches of a window set as tensors on `device`.
 pub fn batch_tensors(batch: &Batch, inputs: usize, targets: usize, device: &Device) -> (Tensor<3>, Tensor<3>) {
     let x = Tensor::<3>::from_data(TensorData::new(batch.inputs.clone(), [batch.batch, batch.steps, inputs]), device);
@@ -96,7 +103,8 @@ pub fn batch_tensors(batch: &Batch, inputs: usize, targets: usize, device: &Devi
     (x, y)
 }
 
-fn to_host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+/// A tensor's values on the host.
+pub fn to_host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().expect("f32 tensors")
 }
 
@@ -333,7 +341,7 @@ fn write_metrics(path: &Path, targets: &[String], metrics: &[EpochMetrics]) -> R
             columns.push(format!("val_loss@{}", d.dataset));
             columns.extend(targets.iter().map(|t| format!("val_rmse_{t}@{}", d.dataset)));
         }
-        writeln!(out, "epoch,train_loss,val_loss,{},wall_s", columns.join(",")).map_err(io)?;
+        writeln!(out, "epoch,phase,train_loss,val_loss,{},wall_s", columns.join(",")).map_err(io)?;
         for m in metrics {
             let mut values: Vec<String> = m.validation_rmse.iter().map(|r| format!("{r}")).collect();
             values.extend(m.validation_spike_rates.iter().map(|r| format!("{r}")));
@@ -341,8 +349,8 @@ fn write_metrics(path: &Path, targets: &[String], metrics: &[EpochMetrics]) -> R
                 values.push(format!("{}", d.loss));
                 values.extend(d.rmse.iter().map(|r| format!("{r}")));
             }
-            writeln!(out, "{},{},{},{},{}", m.epoch, m.train_loss, m.validation_loss, values.join(","), m.wall_s)
-                .map_err(io)?;
+            let (epoch, phase, train, validation) = (m.epoch, m.phase, m.train_loss, m.validation_loss);
+            writeln!(out, "{epoch},{phase},{train},{validation},{},{}", values.join(","), m.wall_s).map_err(io)?;
         }
         Ok(())
     })
@@ -417,6 +425,14 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
                 ),
             ));
         }
+        let first_phase = checkpoint.state.metrics.iter().filter(|m| m.phase == 1).count();
+        if checkpoint.state.metrics.iter().any(|m| m.phase == 2) && first_phase != c.epochs {
+            return Err(Error::key(
+                &resolved.path,
+                "epochs",
+                format!("must stay {first_phase}: the run's fine-tune phase began after that epoch"),
+            ));
+        }
         (checkpoint.model, checkpoint.optim, checkpoint.state)
     } else {
         if !resume && checkpoint_path.exists() {
@@ -436,7 +452,23 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         (fresh, optimizer(resolved), state)
     };
 
-    for epoch in state.epochs_done..c.epochs {
+    // The fine-tune phase: the same run with its loss and learning rate.
+    let fine_tune = c.fine_tune.as_ref().filter(|f| f.epochs > 0);
+    let mut tuned = resolved.clone();
+    if let Some(f) = fine_tune {
+        tuned.config.loss.integral = Some(f.integral.clone());
+        tuned.config.optimizer.learning_rate = f.learning_rate;
+    }
+    let total_epochs = c.epochs + fine_tune.map_or(0, |f| f.epochs);
+    for epoch in state.epochs_done..total_epochs {
+        let phase = if epoch < c.epochs { resolved } else { &tuned };
+        if epoch == c.epochs {
+            // From the first phase's best weights, with a fresh optimiser; its best is this phase's.
+            model = load_weights(&run_dir.join(BEST), resolved, &device)?;
+            optim = optimizer(resolved);
+            state.best_validation_loss = f64::INFINITY;
+        }
+        let c = &phase.config;
         let started = std::time::Instant::now();
         let weighted: Vec<(f32, &WindowSet)> =
             resolved.datasets.iter().zip(&train_sets).map(|(d, set)| (d.weight, set)).collect();
@@ -444,7 +476,7 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         if c.max_batches_per_epoch > 0 {
             batches.truncate(c.max_batches_per_epoch);
         }
-        progress.epoch(epoch + 1, c.epochs, batches.len());
+        progress.epoch(epoch + 1, total_epochs, batches.len());
         let mut loss_sum = 0.0_f64;
         for (i, (dataset, chunk)) in batches.iter().enumerate() {
             let batch = train_sets[*dataset].batch(chunk);
@@ -479,7 +511,7 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         let train_loss = loss_sum / batches.len().max(1) as f64;
         state.reference_loss.get_or_insert(train_loss);
         let evaluations: Vec<(&ResolvedDataset, SetEvaluation)> =
-            validation_sets.iter().map(|(d, set)| (*d, evaluate(resolved, &model, set, &valid_device))).collect();
+            validation_sets.iter().map(|(d, set)| (*d, evaluate(phase, &model, set, &valid_device))).collect();
         let (validation_loss, validation_rmse, validation_spike_rates) =
             combine(&evaluations.iter().map(|(d, e)| (d.weight, e.clone())).collect::<Vec<_>>());
         let validation_by_dataset = if resolved.datasets.len() > 1 {
@@ -492,6 +524,7 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         };
         let metrics = EpochMetrics {
             epoch: epoch + 1,
+            phase: if epoch < c.epochs { 1 } else { 2 },
             train_loss,
             validation_loss,
             validation_rmse,
@@ -517,12 +550,17 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
 }
 
 /// The config as far as it defines the run: everything but what may change on a resume
-/// (more epochs; a lower learning rate or another divergence limit after a divergence).
+/// (more epochs, in either phase; a lower learning rate or another divergence limit after a
+/// divergence).
 fn run_identity(resolved: &Resolved) -> Result<String> {
     let mut c = resolved.config.clone();
     c.epochs = 0;
     c.optimizer.learning_rate = 0.0;
     c.divergence_factor = 0.0;
+    if let Some(f) = &mut c.fine_tune {
+        f.epochs = 0;
+        f.learning_rate = 0.0;
+    }
     toml::to_string(&c).map_err(|e| Error::file(&resolved.path, format!("cannot serialise: {e}")))
 }
 

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use snn_infer::artifact::{ArtifactBuf, MAX_IO};
 use snn_infer::runtime::{DenseSnn, EventSnn, LifStorage, LifVecs, NetworkRuntime};
 use snn_train::config::{Resolved, TrainConfig};
-use snn_train::export::{PARITY_STEPS, export, flight_path};
+use snn_train::export::{ExportOptions, PARITY_STEPS, export, flight_path};
 use snn_train::kernel::{Dims, InputKind, LifParams, lif_forward};
 use snn_train::model::{HiddenLayer, Network};
 use snn_train::train::{Progress, Which, load_weights, train};
@@ -66,8 +66,18 @@ fn stack() -> snn_infer::stack::StackConfig {
     datagen::config::load(&repo().join("configs/stack.toml"), &[]).unwrap()
 }
 
+/// The cascade of `estimator` and `controller` exported to `out`.
+fn export_cascade(
+    estimator: &Resolved,
+    controller: &Resolved,
+    out: &Path,
+    options: ExportOptions,
+) -> snn_train::error::Result<snn_train::export::ExportReport> {
+    export(estimator, Some(controller), Which::Best, out, &stack(), options)
+}
+
 fn check(estimator: &Resolved, controller: &Resolved, out: &Path, spiking: bool) {
-    let report = export(estimator, Some(controller), Which::Best, out, None, &stack(), None).unwrap();
+    let report = export_cascade(estimator, controller, out, ExportOptions::default()).unwrap();
     for r in &report.results {
         assert!(
             r.passes(),
@@ -217,14 +227,11 @@ fn ann_cascade_exports_and_matches() {
     // The ANN runtime is f32 only: quantising it is refused, naming the config, and the
     // checked f32 artifact already there stays.
     let quantized = out.with_file_name("ann-int16.snn");
-    let error = export(
+    let error = export_cascade(
         &estimator,
-        Some(&controller),
-        Which::Best,
+        &controller,
         &quantized,
-        None,
-        &stack(),
-        Some(snn_train::quantize::Width::Int16),
+        ExportOptions { quantize: Some(snn_train::quantize::Width::Int16), ..ExportOptions::default() },
     )
     .unwrap_err()
     .to_string();
@@ -239,7 +246,7 @@ fn a_channel_without_an_onboard_source_is_refused() {
     let mut config = estimator.clone();
     config.config.data.targets[0] = "true_roll_deg".to_owned();
     let out = std::env::temp_dir().join(format!("snn-export-test-{}/bad.snn", std::process::id()));
-    let error = export(&config, None, Which::Best, &out, None, &stack(), None).unwrap_err().to_string();
+    let error = export(&config, None, Which::Best, &out, &stack(), ExportOptions::default()).unwrap_err().to_string();
     assert!(error.contains("key `data.targets[0]`: \"true_roll_deg\" cannot be wired onboard"), "{error}");
     assert!(!out.exists());
 }
@@ -252,7 +259,9 @@ fn a_controller_input_the_cascade_does_not_produce_is_refused() {
         let mut config = controller.clone();
         config.config.data.inputs[index] = channel.to_owned();
         let out = std::env::temp_dir().join(format!("snn-export-test-{}/unfed.snn", std::process::id()));
-        let error = export(&estimator, Some(&config), Which::Best, &out, None, &stack(), None).unwrap_err().to_string();
+        let error = export(&estimator, Some(&config), Which::Best, &out, &stack(), ExportOptions::default())
+            .unwrap_err()
+            .to_string();
         let expected = format!("key `data.inputs[{index}]`: \"{channel}\" is not produced by the onboard cascade");
         assert!(error.contains(&expected), "{error}");
         assert!(!out.exists());
@@ -264,7 +273,7 @@ fn a_failed_parity_check_writes_nothing_and_removes_a_stale_artifact() {
     let estimator = trained("est-quick.toml", "est-stale");
     let controller = trained("ctrl-pitch-quick.toml", "ctrl-stale");
     let out = std::env::temp_dir().join(format!("snn-export-test-{}/stale.snn", std::process::id()));
-    let good = export(&estimator, Some(&controller), Which::Best, &out, None, &stack(), None).unwrap();
+    let good = export_cascade(&estimator, &controller, &out, ExportOptions::default()).unwrap();
     assert!(good.passes() && out.exists() && good.parity.exists() && flight_path(&out).exists());
     // A parity flight with one gyro reading beyond full scale: the trained model takes it,
     // the onboard cascade's guard holds the last good sample instead, so they disagree.
@@ -276,7 +285,13 @@ fn a_failed_parity_check_writes_nothing_and_removes_a_stale_artifact() {
     log.set(datagen::log::Column::GyroY, gyro);
     let corrupted = out.with_file_name("corrupted-flight.csv");
     log.write(&corrupted).unwrap();
-    let report = export(&estimator, Some(&controller), Which::Best, &out, Some(&corrupted), &stack(), None).unwrap();
+    let report = export_cascade(
+        &estimator,
+        &controller,
+        &out,
+        ExportOptions { flight: Some(&corrupted), ..ExportOptions::default() },
+    )
+    .unwrap();
     let cascade = report.results.iter().find(|r| r.runtime == "onboard cascade").unwrap();
     assert!(!cascade.passes(), "{cascade:?}");
     assert!(!report.passes());
@@ -290,11 +305,16 @@ fn quantised_cascades_follow_the_trained_one_and_their_flight_is_what_the_fixed_
     let estimator = trained("est-quick.toml", "est-fixed");
     let controller = trained("ctrl-pitch-quick.toml", "ctrl-fixed");
     let dir = std::env::temp_dir().join(format!("snn-export-test-{}", std::process::id()));
-    let f32_report =
-        export(&estimator, Some(&controller), Which::Best, &dir.join("f32.snn"), None, &stack(), None).unwrap();
+    let f32_report = export_cascade(&estimator, &controller, &dir.join("f32.snn"), ExportOptions::default()).unwrap();
     for width in [Width::Int16, Width::Int8] {
         let out = dir.join(format!("{}.snn", width.name()));
-        let report = export(&estimator, Some(&controller), Which::Best, &out, None, &stack(), Some(width)).unwrap();
+        let report = export_cascade(
+            &estimator,
+            &controller,
+            &out,
+            ExportOptions { quantize: Some(width), ..ExportOptions::default() },
+        )
+        .unwrap();
         // The f32 export is checked first, exactly; then the fixed-point runtimes, closely.
         let (exact, close): (Vec<_>, Vec<_>) = report.results.iter().partition(|r| r.quantized.is_none());
         assert_eq!(exact.len(), 5);
@@ -343,4 +363,60 @@ fn quantised_cascades_follow_the_trained_one_and_their_flight_is_what_the_fixed_
             assert_eq!(runtime.max_error_scaled, 0.0, "{}", runtime.runtime);
         }
     }
+}
+
+#[test]
+fn a_pruned_export_is_exact_against_the_pruned_networks_and_refuses_to_empty_a_layer() {
+    use snn_train::export::PruneAt;
+    let estimator = trained("est-quick.toml", "est-pruned");
+    let controller = trained("ctrl-pitch-quick.toml", "ctrl-pruned");
+    let dir = std::env::temp_dir().join(format!("snn-export-test-{}", std::process::id()));
+    let set_in = (Path::new("pipeline.toml"), "export.prune_threshold");
+    let pruned = |threshold: f32, quantize, name: &str| {
+        let options =
+            ExportOptions { prune: Some(PruneAt { threshold, set_in }), quantize, ..ExportOptions::default() };
+        export_cascade(&estimator, &controller, &dir.join(name), options)
+    };
+    let unpruned =
+        export_cascade(&estimator, &controller, &dir.join("unpruned.snn"), ExportOptions::default()).unwrap();
+    let report = pruned(0.01, None, "pruned.snn").unwrap();
+    // Every runtime computes the pruned networks exactly.
+    assert!(report.passes(), "{:?}", report.results);
+    assert_eq!(report.results.len(), unpruned.results.len());
+    let pruning = report.pruning.as_ref().unwrap();
+    assert_eq!(pruning.unpruned_artifact_bytes, unpruned.artifact_bytes);
+    let names: Vec<&str> = pruning.networks.iter().map(|n| n.network).collect();
+    assert_eq!(names, ["estimator", "controller"]);
+    let (before, after): (usize, usize) = pruning
+        .networks
+        .iter()
+        .map(|n| (n.neurons_before.iter().sum::<usize>(), n.neurons_after.iter().sum::<usize>()))
+        .fold((0, 0), |(b, a), (nb, na)| (b + nb, a + na));
+    assert_eq!(before, 32 + 32 + 32);
+    assert!(after < before, "{:?}", pruning.networks);
+    assert!(report.artifact_bytes < unpruned.artifact_bytes);
+    // The artifact holds the pruned layer sizes.
+    let bytes = std::fs::read(dir.join("pruned.snn")).unwrap();
+    let buffer = ArtifactBuf::new(&bytes);
+    let artifact = buffer.parse().unwrap();
+    let sizes: Vec<usize> = artifact.estimator().unwrap().layers().iter().map(|l| l.neurons).collect();
+    assert_eq!(sizes, pruning.networks[0].neurons_after);
+    assert!(pruning.networks.iter().all(|n| n.rms_difference.is_finite() && n.max_difference >= n.rms_difference));
+    // Pruned and quantised: the fixed-point networks are the pruned ones.
+    let fixed = pruned(0.01, Some(snn_train::quantize::Width::Int16), "pruned-int16.snn").unwrap();
+    assert!(fixed.passes(), "{:?}", fixed.results);
+    assert_eq!(fixed.f32_artifact_bytes, report.artifact_bytes);
+    // A share no neuron reaches empties a layer: refused, naming where it was set.
+    let error = pruned(0.9999, None, "empty.snn").unwrap_err().to_string();
+    assert!(error.starts_with("pipeline.toml: key `export.prune_threshold`: 0.9999 on the estimator"), "{error}");
+    assert!(error.contains("removes every neuron of hidden layer"), "{error}");
+    assert!(!dir.join("empty.snn").exists());
+    // The CLI refuses a share outside [0, 1) before any work, naming the flag.
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_snn-train"))
+        .args(["export", "--estimator", "est.toml", "--out", "x.snn", "--prune", "1.5"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(stderr.contains("snn-train: key `--prune`: must be a contribution share in [0, 1)"), "{stderr}");
 }

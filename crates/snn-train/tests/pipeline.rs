@@ -153,7 +153,9 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         assert!(train.join("best.bin").is_file() && train.join("checkpoint.bin").is_file(), "{name}");
         let best = snn_train::lab::report::best_epoch(&train.join("metrics.csv")).unwrap();
         let rmse = &best.validation_rmse;
-        assert!((1..=2).contains(&best.epoch) && !rmse.is_empty() && rmse.iter().all(|(_, v)| v.is_finite()), "{name}");
+        // The estimators' best is of their fine-tune phase (est.toml: 10 epochs after the 2).
+        let epochs = if name.ends_with("est") { 3..=12 } else { 1..=2 };
+        assert!(epochs.contains(&best.epoch) && !rmse.is_empty() && rmse.iter().all(|(_, v)| v.is_finite()), "{name}");
     }
     // Artifacts: they parse, hold a cascade of 8-neuron layers, and their parity vectors
     // feed the onboard profiler.
@@ -161,10 +163,14 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         let deployed = Deployed::load(name, &run.join("artifacts").join(format!("{name}.snn"))).unwrap();
         assert_eq!(deployed.spiking(), name.starts_with("snn"));
         let artifact = deployed.artifact().unwrap();
-        assert_eq!(artifact.estimator().unwrap().hidden_neurons(), 16);
-        assert_eq!(artifact.controller().unwrap().hidden_neurons(), 8);
-        assert!(snn_train::lab::onboard::parity_rows(&deployed, 1000).unwrap().len() > 1000);
+        // pipeline.toml prunes: the parity table says to what.
         let summary = std::fs::read_to_string(run.join("artifacts").join(format!("{name}.export.txt"))).unwrap();
+        assert!(summary.contains("Pruned at a contribution share of 0.0001"), "{summary}");
+        let (estimator, controller) =
+            (artifact.estimator().unwrap().hidden_neurons(), artifact.controller().unwrap().hidden_neurons());
+        assert!((2..=16).contains(&estimator) && (1..=8).contains(&controller), "{estimator}, {controller}");
+        assert!(summary.contains(&format!("| estimator | 8 → {}", artifact.estimator().unwrap().layers()[0].neurons)));
+        assert!(snn_train::lab::onboard::parity_rows(&deployed, 1000).unwrap().len() > 1000);
         assert!(summary.contains("onboard cascade"), "{summary}");
     }
     // The fixed-point cascades: exported where they follow the trained ones closely enough
@@ -299,5 +305,7 @@ fn bad_pipeline_configs_are_refused_naming_the_key() {
     refused(&["networks.unknown=\"x.toml\""], "unknown");
     refused(&["real_training.weight=0.0"], "real_training.weight");
     refused(&["real_training.window_steps=0"], "real_training.window_steps");
+    refused(&["export.prune_threshold=1.5"], "key `export.prune_threshold`: must be a contribution share in [0, 1)");
+    refused(&["export.prune_threshold=-0.1"], "export.prune_threshold");
     let _ = std::fs::remove_dir_all(&dir);
 }

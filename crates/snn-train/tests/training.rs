@@ -70,11 +70,13 @@ fn same_config_and_seed_give_bit_identical_weights() {
         (weights(&ca, &checkpoint_paths(&a.join("run")).0), weights(&cb, &checkpoint_paths(&b.join("run")).0));
     assert!(wa.len() >= 7, "every parameter tensor: {:?}", wa.iter().map(|(n, _)| n).collect::<Vec<_>>());
     assert!(wa == wb, "two runs of one config differ");
-    // metrics.csv: a header and one row per epoch with finite values.
+    // metrics.csv: a header and one row per epoch (two, then est-quick's one of fine-tuning)
+    // with finite values.
     let metrics = std::fs::read_to_string(a.join("run/metrics.csv")).unwrap();
     let lines: Vec<&str> = metrics.lines().collect();
-    assert_eq!(lines.len(), 3, "{metrics}");
-    assert!(lines[0].starts_with("epoch,train_loss,val_loss,val_rmse_roll_deg"));
+    assert_eq!(lines.len(), 4, "{metrics}");
+    assert!(lines[0].starts_with("epoch,phase,train_loss,val_loss,val_rmse_roll_deg"));
+    assert!(lines[3].starts_with("3,2,") && lines[2].starts_with("2,1,"), "{metrics}");
     assert!(lines[1..].iter().all(|l| l.split(',').skip(1).all(|v| v.parse::<f64>().is_ok_and(f64::is_finite))));
     // Another seed, other weights.
     let c = scratch("det-c");
@@ -107,10 +109,11 @@ fn a_killed_run_resumes_to_the_same_weights() {
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let done = std::fs::read_to_string(&metrics).unwrap().lines().count() - 1;
-    assert!(done < 6, "the run finished before it was killed; give it more work");
+    assert!(done < 7, "the run finished before it was killed; give it more work");
     let output = snn_train(&["--config", &path.to_string_lossy(), "--resume"]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-    assert_eq!(std::fs::read_to_string(&metrics).unwrap().lines().count(), 7);
+    // Six epochs and est-quick's one of fine-tuning.
+    assert_eq!(std::fs::read_to_string(&metrics).unwrap().lines().count(), 8);
 
     let whole = scratch("resume-whole");
     let whole_path = config(&whole, extra);
@@ -126,9 +129,45 @@ fn a_killed_run_resumes_to_the_same_weights() {
 }
 
 #[test]
+fn a_fine_tune_phase_goes_on_from_the_best_epoch_and_resumes_across_the_phases() {
+    let fine_tune = |epochs: usize| {
+        format!(
+            "epochs = 2\n[fine_tune]\nepochs = {epochs}\nlearning_rate = 1e-4\n\
+             [fine_tune.integral]\nweight = [0.0, 0.0, 0.3]\nstep_s = 0.01"
+        )
+    };
+    let whole = scratch("fine-tune-whole");
+    let whole_path = config(&whole, &fine_tune(2));
+    let output = snn_train(&["--config", &whole_path.to_string_lossy()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let metrics = std::fs::read_to_string(whole.join("run/metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 5, "{metrics}");
+    // The best is the second phase's (its loss has the integral term).
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("best epoch 3") || stdout.contains("best epoch 4"), "{stdout}");
+    // The first phase alone, then the second added on a resume: the same weights.
+    let staged = scratch("fine-tune-staged");
+    let staged_path = config(&staged, &fine_tune(0));
+    assert!(snn_train(&["--config", &staged_path.to_string_lossy()]).status.success());
+    let first = weights(&staged_path, &checkpoint_paths(&staged.join("run")).0);
+    let output = snn_train(&["--config", &staged_path.to_string_lossy(), "--resume", "--set", "fine_tune.epochs=2"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let (staged_weights, whole_weights) = (
+        weights(&staged_path, &checkpoint_paths(&staged.join("run")).0),
+        weights(&whole_path, &checkpoint_paths(&whole.join("run")).0),
+    );
+    assert!(staged_weights == whole_weights, "resumed across the phases: weights differ");
+    assert!(staged_weights != first);
+    // Once the second phase has begun, the first cannot grow.
+    let output = snn_train(&["--config", &staged_path.to_string_lossy(), "--resume", "--set", "epochs=3"]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success() && stderr.contains("key `epochs`: must stay 2"), "{stderr}");
+}
+
+#[test]
 fn divergence_stops_the_run_and_keeps_the_last_good_checkpoint() {
     let dir = scratch("diverge");
-    let path = config(&dir, "epochs = 1");
+    let path = config(&dir, "epochs = 1\n[fine_tune]\nepochs = 0");
     assert!(snn_train(&["--config", &path.to_string_lossy()]).status.success());
     let checkpoint = checkpoint_paths(&dir.join("run")).0;
     let good = weights(&path, &checkpoint);
@@ -170,6 +209,18 @@ fn bad_configs_are_refused_before_training() {
             "key `sparsity.target_rate[0]`: must be in [0, 1] (spikes per neuron-step), not 1.5",
         ),
         ("[sparsity]\nl1_weight = [-0.001]", "key `sparsity.l1_weight[0]`: must be finite and ≥ 0"),
+        (
+            "[loss.integral]\nweight = [1.0]\nstep_s = 0.01",
+            "key `loss.integral.weight`: must be one finite weight ≥ 0 per target channel (3)",
+        ),
+        (
+            "[fine_tune]\nepochs = 1\nlearning_rate = 1e-4\n[fine_tune.integral]\nweight = [0.0, 0.0, 1.0]\nstep_s = -1.0",
+            "key `fine_tune.integral.step_s`: must be finite and > 0",
+        ),
+        (
+            "[fine_tune]\nepochs = 1\nlearning_rate = 0.0\n[fine_tune.integral]\nweight = [0.0, 0.0, 1.0]\nstep_s = 0.01",
+            "key `fine_tune.learning_rate`: must be finite and > 0",
+        ),
     ];
     for (i, (extra, expected)) in cases.iter().enumerate() {
         let case = dir.join(format!("case{i}"));

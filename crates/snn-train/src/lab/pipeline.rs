@@ -24,7 +24,7 @@ use crate::config::{Resolved, TrainConfig};
 use crate::dataset::ResolvedDataset;
 use crate::deployment::Deployed;
 use crate::error::{Error, Result};
-use crate::export::PARITY_STEPS;
+use crate::export::{ExportOptions, PARITY_STEPS, PruneAt};
 use crate::lab::evaluation::EvaluationConfig;
 use crate::lab::evaluation::closed_loop::{closed_loop_evaluation, entries};
 use crate::lab::evaluation::hover::hover;
@@ -60,7 +60,19 @@ pub struct PipelineConfig {
     /// Real + synthetic training, evaluated leave-one-log-out; none: simulation only.
     #[serde(default)]
     pub real_training: Option<RealTraining>,
+    /// How the cascades are exported.
+    #[serde(default)]
+    pub export: ExportSettings,
     pub evaluation: EvaluationConfig,
+}
+
+/// `[export]`: what every exported cascade goes through besides the parity checks.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExportSettings {
+    /// Prune each network at this contribution share ([`crate::prune`]); none: unpruned.
+    #[serde(default)]
+    pub prune_threshold: Option<f32>,
 }
 
 /// `[real_training]`: each fold holds one real log out, and retrains the estimators (SNN
@@ -206,6 +218,9 @@ const CASCADES: [(&str, &str, &str, Option<Width>); 8] = [
     ("snn-pitch-int8", "estimator", "pitch_controller", Some(Width::Int8)),
 ];
 
+/// The pipeline config's key of the pruning threshold.
+const PRUNE_KEY: &str = "export.prune_threshold";
+
 /// A finished run.
 #[derive(Debug, Clone)]
 pub struct PipelineSummary {
@@ -233,6 +248,10 @@ impl LoadedPipeline {
     pub fn load(path: &Path, overrides: &[String]) -> Result<LoadedPipeline> {
         let config: PipelineConfig = datagen::config::load(path, overrides)?;
         config.evaluation.validate(path)?;
+        if let Some(threshold) = config.export.prune_threshold {
+            crate::prune::check_threshold(threshold)
+                .map_err(|expected| Error::key(path, PRUNE_KEY, format!("must be {expected}")))?;
+        }
         let folder = path.parent().unwrap_or(Path::new("."));
         let n = &config.networks;
         let mut networks =
@@ -303,6 +322,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
     let dataset_config = DatasetConfig::load_with(&pipeline.datagen, &c.datagen_overrides)?;
     let data_dir = out.join("data");
     let parity_flight = out.join("parity-flight.csv");
+    let prune = c.export.prune_threshold.map(|threshold| PruneAt { threshold, set_in: (&pipeline.path, PRUNE_KEY) });
     let stack_path = pipeline.datagen.parent().unwrap_or(Path::new(".")).join(&dataset_config.dataset.stack);
     let data_hash =
         hash(&[b"data", VERSION, &canonical(&pipeline.datagen, &c.datagen_overrides)?, &canonical(&stack_path, &[])?]);
@@ -385,9 +405,8 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
             estimator,
             controller,
             &artifact,
-            &parity_flight,
             &stack,
-            quantize,
+            ExportOptions { flight: Some(&parity_flight), quantize, prune },
             progress,
             &mut records,
         )?;
@@ -466,9 +485,8 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                     &estimator,
                     controller,
                     &artifact,
-                    &parity_flight,
                     &stack,
-                    None,
+                    ExportOptions { flight: Some(&parity_flight), quantize: None, prune },
                     progress,
                     &mut records,
                 )?;
@@ -589,15 +607,21 @@ fn export_cascade(
     estimator: &Trained,
     controller: &Trained,
     artifact: &Path,
-    parity_flight: &Path,
     stack: &snn_infer::stack::StackConfig,
-    quantize: Option<Width>,
+    options: ExportOptions,
     progress: &dyn PipelineProgress,
     records: &mut Vec<StageRecord>,
 ) -> Result<String> {
-    let width = quantize.map_or("f32", Width::name);
-    let export_hash =
-        hash(&[b"export", VERSION, estimator.hash.as_bytes(), controller.hash.as_bytes(), width.as_bytes()]);
+    let width = options.quantize.map_or("f32", Width::name);
+    let prune = options.prune.map_or_else(|| "unpruned".to_owned(), |at| at.threshold.to_string());
+    let export_hash = hash(&[
+        b"export",
+        VERSION,
+        estimator.hash.as_bytes(),
+        controller.hash.as_bytes(),
+        width.as_bytes(),
+        prune.as_bytes(),
+    ]);
     let (parity, flight) = (crate::export::parity_path(artifact), crate::export::flight_path(artifact));
     let summary = artifact.with_extension("export.txt");
     stages.run(stage, &export_hash, &[artifact, &parity, &flight, &summary], progress, records, |_| {
@@ -606,12 +630,11 @@ fn export_cascade(
             Some(&controller.resolved),
             Which::Best,
             artifact,
-            Some(parity_flight),
             stack,
-            quantize,
+            options,
         )?;
         let mut text = crate::lab::report::parity_markdown(&report);
-        if !report.passes() && quantize.is_some() {
+        if !report.passes() && options.quantize.is_some() {
             // A fixed-point cascade that does not follow the trained one closely enough is
             // reported, not deployed (export wrote no artifact); the f32 cascades still are.
             text = format!("**Not deployed**: below its parity criteria.\n\n{text}");

@@ -91,6 +91,27 @@ pub fn parity_markdown(report: &ExportReport) -> String {
             r.spike_mismatch_steps.map_or_else(|| "n/a".to_owned(), |n| n.to_string())
         );
     }
+    if let Some(pruning) = &report.pruning {
+        let _ = write!(
+            text,
+            "\nPruned at a contribution share of {} ({} bytes at f32 unpruned, {} pruned): parity above is \
+             against the pruned networks.\n\n| Network | Neurons per layer, unpruned → pruned | Pruned vs unpruned \
+             output, max / RMS (physical) |\n|---|---|---:|\n",
+            pruning.threshold, pruning.unpruned_artifact_bytes, report.f32_artifact_bytes
+        );
+        for n in &pruning.networks {
+            let layers: Vec<String> =
+                n.neurons_before.iter().zip(&n.neurons_after).map(|(b, a)| format!("{b} → {a}")).collect();
+            let _ = writeln!(
+                text,
+                "| {} | {} | {:.3} / {:.4} |",
+                n.network,
+                layers.join(", "),
+                n.max_difference,
+                n.rms_difference
+            );
+        }
+    }
     text
 }
 
@@ -111,6 +132,8 @@ pub fn best_epoch(metrics: &Path) -> Result<BestEpoch> {
     let (Some(epoch_column), Some(loss_column)) = (column("epoch"), column("val_loss")) else {
         return Err(Error::file(metrics, "expected the columns epoch and val_loss"));
     };
+    // The best of the last phase: a fine-tune's loss has terms the first phase's has not.
+    let phase_column = column("phase");
     let mut best: Option<(f64, Vec<f64>)> = None;
     for (i, line) in lines.enumerate() {
         let values: Vec<f64> = line
@@ -121,7 +144,11 @@ pub fn best_epoch(metrics: &Path) -> Result<BestEpoch> {
         if values.len() != header.len() {
             return Err(Error::line(metrics, i as u64 + 2, None, format!("expected {} values", header.len())));
         }
-        if best.as_ref().is_none_or(|(loss, _)| values[loss_column] < *loss) {
+        let phase = |values: &[f64]| phase_column.map_or(1.0, |c| values[c]);
+        let later_phase = best.as_ref().is_some_and(|(_, b)| phase(&values) > phase(b));
+        if later_phase
+            || best.as_ref().is_none_or(|(loss, b)| phase(&values) == phase(b) && values[loss_column] < *loss)
+        {
             best = Some((values[loss_column], values));
         }
     }
