@@ -71,6 +71,17 @@ enum Command {
         #[arg(long, value_name = "SHARE", num_args = 0..=1)]
         prune: Option<Option<f32>>,
     },
+    /// Plot the spike-rate trade-off of training runs (e.g. one network at several
+    /// `[sparsity]` targets): each run's best-epoch validation RMSE against its mean spike
+    /// rate, as a PNG, and print the table.
+    Tradeoff {
+        /// The PNG to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Run directories (each with its metrics.csv).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+    },
     /// The whole job in one command: generate data → import real logs → train → export with
     /// parity checks → evaluate the exported cascades → report. Unchanged stages are skipped.
     Pipeline {
@@ -177,6 +188,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match cli.command {
         Some(Command::Pipeline { config, real_logs, overrides }) => pipeline(&config, real_logs, overrides),
+        Some(Command::Tradeoff { out, runs }) => {
+            snn_train::lab::report::sparsity_tradeoff(&runs, &out).map(|table| println!("{table}"))
+        }
         Some(Command::Evaluate { config, artifact, checkpoint, split, stack, segment_s, warmup_s, logs }) => {
             match (config, artifact) {
                 (Some(config), _) => evaluate(&config, &checkpoint, &split, &logs),

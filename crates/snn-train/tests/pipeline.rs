@@ -309,3 +309,38 @@ fn bad_pipeline_configs_are_refused_naming_the_key() {
     refused(&["export.prune_threshold=-0.1"], "export.prune_threshold");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_sparsity_tradeoff_plots_each_runs_best_epoch() {
+    let dir = std::env::temp_dir().join(format!("snn-train-test-tradeoff-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let header = "epoch,phase,train_loss,val_loss,val_rmse_roll_deg,val_rmse_yaw_rate_slow_dps,val_spike_rate_layer0,val_spike_rate_layer1,wall_s";
+    let runs = [
+        // Best: epoch 2 (lowest validation loss), 20% and 10% spikes → 15% mean.
+        ("est-0.10", "1,1,0.5,0.4,5.0,12.0,0.3,0.2,1.0\n2,1,0.3,0.2,4.0,10.0,0.2,0.1,1.0\n"),
+        // A fine-tune phase: its best counts, though its loss is higher than phase one's.
+        ("est-off", "1,1,0.2,0.1,3.0,9.0,0.4,0.4,1.0\n2,2,0.3,0.3,2.5,8.0,0.4,0.3,1.0\n"),
+    ];
+    let mut dirs = Vec::new();
+    for (name, rows) in runs {
+        let run = dir.join(name);
+        std::fs::create_dir_all(&run).unwrap();
+        std::fs::write(run.join("metrics.csv"), format!("{header}\n{rows}")).unwrap();
+        dirs.push(run);
+    }
+    let png = dir.join("tradeoff.png");
+    let table = snn_train::lab::report::sparsity_tradeoff(&dirs, &png).unwrap();
+    assert!(table.contains("| est-0.10 | 2 | 20.0% / 10.0% | roll_deg 4.000, yaw_rate_slow_dps 10.000 |"), "{table}");
+    assert!(table.contains("| est-off | 2 | 40.0% / 30.0% | roll_deg 2.500, yaw_rate_slow_dps 8.000 |"), "{table}");
+    // One panel per target channel, stacked.
+    assert_eq!(png_size(&png), (1000, 600));
+    // A ReLU run has no spike rates to plot.
+    let relu = dir.join("ann");
+    std::fs::create_dir_all(&relu).unwrap();
+    std::fs::write(relu.join("metrics.csv"), "epoch,train_loss,val_loss,val_rmse_roll_deg,wall_s\n1,0.1,0.1,3.0,1.0\n")
+        .unwrap();
+    let error = snn_train::lab::report::sparsity_tradeoff(&[relu], &dir.join("relu.png")).unwrap_err().to_string();
+    assert!(error.contains("has no spike rates"), "{error}");
+    assert!(!dir.join("relu.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

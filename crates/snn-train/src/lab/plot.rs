@@ -15,6 +15,8 @@ pub struct Series {
     pub label: String,
     pub points: Vec<(f32, f32)>,
     pub dashed: bool,
+    /// A dot at every point (a few measured points rather than a signal).
+    pub markers: bool,
 }
 
 /// One chart of a stacked figure.
@@ -103,6 +105,11 @@ pub fn lines(path: &Path, x_label: &str, panels: &[Panel]) -> Result<()> {
                 let runs = series.points.split(|p| !p.1.is_finite()).filter(|run| !run.is_empty());
                 let mut labelled = false;
                 for run in runs {
+                    if series.markers {
+                        chart
+                            .draw_series(run.iter().map(|p| Circle::new(*p, 4, colour.filled())))
+                            .map_err(|e| e.to_string())?;
+                    }
                     let drawn = if series.dashed {
                         chart.draw_series(DashedLineSeries::new(run.iter().copied(), 6, 4, style))
                     } else {

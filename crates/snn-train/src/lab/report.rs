@@ -2,7 +2,7 @@
 //! plots, in the run's `report/` folder.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use datagen::atomic::write_atomically;
 use datagen::log::{Column, FlightLog};
@@ -121,6 +121,9 @@ pub struct BestEpoch {
     pub epoch: usize,
     /// `(target, RMSE)` in physical units.
     pub validation_rmse: Vec<(String, f64)>,
+    /// Mean spike rate of each hidden layer over the validation windows (spikes per
+    /// neuron-step); empty for a ReLU network.
+    pub spike_rates: Vec<f64>,
 }
 
 /// The best epoch of a run's `metrics.csv`.
@@ -158,7 +161,53 @@ pub fn best_epoch(metrics: &Path) -> Result<BestEpoch> {
         .zip(&values)
         .filter_map(|(h, v)| h.strip_prefix("val_rmse_").map(|name| (name.to_owned(), *v)))
         .collect();
-    Ok(BestEpoch { epoch: values[epoch_column] as usize, validation_rmse })
+    let spike_rates =
+        header.iter().zip(&values).filter(|(h, _)| h.starts_with("val_spike_rate_layer")).map(|(_, v)| *v).collect();
+    Ok(BestEpoch { epoch: values[epoch_column] as usize, validation_rmse, spike_rates })
+}
+
+/// The spike-rate trade-off of training runs (e.g. one network at several `[sparsity]`
+/// targets): a PNG at `out` with, per target channel, each run's best-epoch validation RMSE
+/// against its mean spike rate over the hidden layers, and the same as a Markdown table.
+pub fn sparsity_tradeoff(runs: &[PathBuf], out: &Path) -> Result<String> {
+    let mut text = "| Run | Best epoch | Spikes per hidden layer | Validation RMSE |\n|---|---:|---|---|\n".to_owned();
+    let mut panels: Vec<Panel> = Vec::new();
+    for run in runs {
+        let best = best_epoch(&run.join("metrics.csv"))?;
+        if best.spike_rates.is_empty() {
+            return Err(Error::file(&run.join("metrics.csv"), "has no spike rates: not a spiking network's run"));
+        }
+        let rate = 100.0 * best.spike_rates.iter().sum::<f64>() / best.spike_rates.len() as f64;
+        let name = run.file_name().map_or_else(|| run.display().to_string(), |n| n.to_string_lossy().into_owned());
+        let spikes: Vec<String> = best.spike_rates.iter().map(|r| format!("{:.1}%", 100.0 * r)).collect();
+        let rmse: Vec<String> = best.validation_rmse.iter().map(|(t, v)| format!("{t} {v:.3}")).collect();
+        let _ = writeln!(text, "| {name} | {} | {} | {} |", best.epoch, spikes.join(" / "), rmse.join(", "));
+        // Over all validation data (not per dataset: `target@dataset`).
+        for (target, value) in best.validation_rmse.into_iter().filter(|(t, _)| !t.contains('@')) {
+            let title = format!("{target}: validation RMSE against the mean spike rate");
+            let panel = match panels.iter_mut().find(|p| p.title == title) {
+                Some(panel) => panel,
+                None => {
+                    let unit = if target.ends_with("_dps") {
+                        "°/s"
+                    } else if target.ends_with("_us") {
+                        "µs"
+                    } else {
+                        "°"
+                    };
+                    let series = Series { label: target.clone(), points: Vec::new(), dashed: false, markers: true };
+                    panels.push(Panel { title, y_label: format!("RMSE ({unit})"), series: vec![series] });
+                    panels.last_mut().expect("just pushed")
+                }
+            };
+            panel.series[0].points.push((rate as f32, value as f32));
+        }
+    }
+    for panel in &mut panels {
+        panel.series[0].points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    super::plot::lines(out, "mean spike rate over the hidden layers (%)", &panels)?;
+    Ok(text)
 }
 
 fn cell(stat: Option<Stat>) -> String {
@@ -294,7 +343,7 @@ fn time_series(log: &FlightLog, values: &[f32], dt: f32) -> Vec<(f32, f32)> {
 }
 
 fn series(label: &str, points: Vec<(f32, f32)>, dashed: bool) -> Series {
-    Series { label: label.to_owned(), points, dashed }
+    Series { label: label.to_owned(), points, dashed, markers: false }
 }
 
 /// Writes `report.md` and the plots into `dir`.
