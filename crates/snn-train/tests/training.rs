@@ -165,6 +165,27 @@ fn a_fine_tune_phase_goes_on_from_the_best_epoch_and_resumes_across_the_phases()
 }
 
 #[test]
+fn the_fine_tune_starts_from_the_first_phases_best_epoch_not_its_last() {
+    let dir = scratch("fine-tune-best");
+    // A learning rate high enough that the first phase's last epoch is not its best; a second
+    // phase too slow to move any weight, so that it ends where it started.
+    let path = config(
+        &dir,
+        "epochs = 4\n[optimizer]\nlearning_rate = 3e-2\n[fine_tune]\nepochs = 0\nlearning_rate = 1e-20\n\
+         [fine_tune.integral]\nweight = [0.0, 0.0, 0.3]\nstep_s = 0.01",
+    );
+    assert!(snn_train(&["--config", &path.to_string_lossy()]).status.success());
+    let (last, best) = checkpoint_paths(&dir.join("run"));
+    let best_epoch = snn_train::lab::report::best_epoch(&dir.join("run/metrics.csv")).unwrap().epoch;
+    assert!(best_epoch < 4, "the first phase's best is its last epoch: raise its learning rate for this test");
+    let (last_weights, best_weights) = (weights(&path, &last), weights(&path, &best));
+    assert!(last_weights != best_weights);
+    let output = snn_train(&["--config", &path.to_string_lossy(), "--resume", "--set", "fine_tune.epochs=1"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(weights(&path, &last) == best_weights, "the fine-tune did not start from epoch {best_epoch}'s weights");
+}
+
+#[test]
 fn divergence_stops_the_run_and_keeps_the_last_good_checkpoint() {
     let dir = scratch("diverge");
     let path = config(&dir, "epochs = 1\n[fine_tune]\nepochs = 0");
