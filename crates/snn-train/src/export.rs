@@ -91,30 +91,23 @@ pub fn network_spec(resolved: &Resolved, model: &Network) -> Result<NetworkSpec>
     let data = &resolved.config.data;
     let mut layers = Vec::with_capacity(model.layers.len());
     for layer in &model.layers {
-        layers.push(match layer {
+        let (input, recurrent) = layer.projections();
+        let [n, fan_in] = input.val().dims();
+        // Spiking layers: the leaks through their sigmoid, the thresholds through their relu.
+        let (current_leak, voltage_leak, threshold) = match layer {
             HiddenLayer::Spiking(l) => {
-                let [n, fan_in] = l.input_weight.val().dims();
                 let (a_i, a_v, theta) = l.constants();
-                LayerSpec {
-                    neurons: n,
-                    input_by_source: transpose(&to_host(l.input_weight.val()), n, fan_in),
-                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| transpose(&to_host(r.val()), n, n)),
-                    current_leak: to_host(a_i),
-                    voltage_leak: to_host(a_v),
-                    threshold: to_host(theta),
-                }
+                (to_host(a_i), to_host(a_v), to_host(theta))
             }
-            HiddenLayer::Relu(l) => {
-                let [n, fan_in] = l.input_weight.val().dims();
-                LayerSpec {
-                    neurons: n,
-                    input_by_source: transpose(&to_host(l.input_weight.val()), n, fan_in),
-                    recurrent_by_source: l.recurrent_weight.as_ref().map(|r| transpose(&to_host(r.val()), n, n)),
-                    current_leak: Vec::new(),
-                    voltage_leak: Vec::new(),
-                    threshold: Vec::new(),
-                }
-            }
+            HiddenLayer::Relu(_) => (Vec::new(), Vec::new(), Vec::new()),
+        };
+        layers.push(LayerSpec {
+            neurons: n,
+            input_by_source: transpose(&to_host(input.val()), n, fan_in),
+            recurrent_by_source: recurrent.map(|r| transpose(&to_host(r.val()), n, n)),
+            current_leak,
+            voltage_leak,
+            threshold,
         });
     }
     let [outputs, last] = model.readout.val().dims();

@@ -201,6 +201,16 @@ fn project(x: Tensor<3>, weight: Tensor<2>, mode: Loop) -> Tensor<3> {
     }
 }
 
+impl HiddenLayer {
+    /// The layer's input projection `[neurons, inputs]` and recurrent one `[neurons, neurons]`.
+    pub fn projections(&self) -> (&Param<Tensor<2>>, Option<&Param<Tensor<2>>>) {
+        match self {
+            HiddenLayer::Spiking(l) => (&l.input_weight, l.recurrent_weight.as_ref()),
+            HiddenLayer::Relu(l) => (&l.input_weight, l.recurrent_weight.as_ref()),
+        }
+    }
+}
+
 impl SpikingLayer {
     /// Per-neuron leaks and threshold as the neuron uses them.
     pub fn constants(&self) -> (Tensor<1>, Tensor<1>, Tensor<1>) {

@@ -87,24 +87,17 @@ fn column_shares(activity: &[f64], (w, rows, cols): &(Vec<f32>, usize, usize)) -
     contribution.iter().map(|c| if total > 0.0 { c / total } else { 0.0 }).collect()
 }
 
-fn layer_weights(layer: &HiddenLayer) -> (&Param<Tensor<2>>, Option<&Param<Tensor<2>>>) {
-    match layer {
-        HiddenLayer::Spiking(l) => (&l.input_weight, l.recurrent_weight.as_ref()),
-        HiddenLayer::Relu(l) => (&l.input_weight, l.recurrent_weight.as_ref()),
-    }
-}
-
 /// Every hidden neuron's share (see the module docs): the larger of its shares through its
 /// feed-forward and its recurrent outgoing matrix.
 pub fn shares(model: &Network, activity: &Activity) -> Vec<Vec<f64>> {
     (0..model.layers.len())
         .map(|l| {
             let next = match model.layers.get(l + 1) {
-                Some(next) => layer_weights(next).0,
+                Some(next) => next.projections().0,
                 None => &model.readout,
             };
             let mut share = column_shares(&activity.layers[l], &matrix(next));
-            if let Some(recurrent) = layer_weights(&model.layers[l]).1 {
+            if let Some(recurrent) = model.layers[l].projections().1 {
                 let through_recurrent = column_shares(&activity.layers[l], &matrix(recurrent));
                 share.iter_mut().zip(through_recurrent).for_each(|(s, r)| *s = s.max(r));
             }
@@ -159,12 +152,12 @@ fn select_vector(param: &Param<Tensor<1>>, keep: &[usize], device: &Device) -> P
 /// `model` with only the neurons `kept` (per layer, ascending), every weight to, from and
 /// within them unchanged.
 pub fn select(model: &Network, kept: &[Vec<usize>], device: &Device) -> Network {
-    let [_, inputs] = layer_weights(&model.layers[0]).0.val().dims();
+    let [_, inputs] = model.layers[0].projections().0.val().dims();
     let all_inputs: Vec<usize> = (0..inputs).collect();
     let mut sources = all_inputs.as_slice();
     let mut layers = Vec::with_capacity(model.layers.len());
     for (layer, keep) in model.layers.iter().zip(kept) {
-        let (input, recurrent) = layer_weights(layer);
+        let (input, recurrent) = layer.projections();
         let input_weight = select_matrix(input, keep, sources, device);
         let recurrent_weight = recurrent.map(|r| select_matrix(r, keep, keep, device));
         layers.push(match layer {
