@@ -639,6 +639,8 @@ pub struct ExportReport {
     pub pruning: Option<Pruning>,
     pub flight: String,
     pub results: Vec<RuntimeParity>,
+    /// The NIR graphs written (estimator, controller), with `--nir`.
+    pub nir: Vec<PathBuf>,
 }
 
 impl ExportReport {
@@ -697,6 +699,15 @@ pub struct ExportOptions<'a> {
     pub quantize: Option<Width>,
     /// Remove the neurons that do not matter first ([`crate::prune`]).
     pub prune: Option<PruneAt<'a>>,
+    /// Also write the checked networks as NIR graphs ([`crate::nir`]): the estimator here,
+    /// the controller beside it ([`nir_paths`]).
+    pub nir: Option<&'a Path>,
+}
+
+/// Where `export` writes the NIR graphs for `--nir PATH`: the estimator at PATH, the
+/// controller (of a cascade) at PATH with the extension `controller.nir`.
+pub fn nir_paths(path: &Path, networks: usize) -> Vec<PathBuf> {
+    [path.to_path_buf(), path.with_extension("controller.nir")].into_iter().take(networks).collect()
 }
 
 /// The first test flight of `resolved`'s dataset that has every channel of both networks and
@@ -793,6 +804,19 @@ pub fn export(
         }
         unpruned = Some((at.threshold, bytes, neurons, parity));
     }
+    // The NIR forms of exactly the networks checked below (refused up front for an ANN).
+    let dt_s = 1.0 / f64::from(stack.sample_rate_hz);
+    let graphs = match options.nir {
+        Some(path) => {
+            let graphs: Vec<_> = configs
+                .iter()
+                .zip(&models)
+                .map(|(config, model)| crate::nir::Graph::of_network(config, model, dt_s))
+                .collect::<Result<_>>()?;
+            nir_paths(path, graphs.len()).into_iter().zip(graphs).collect()
+        }
+        None => Vec::new(),
+    };
     let specs = specs_of(&models)?;
     let f32_bytes = artifact::build(&stack.onboard(), &specs);
     let quantize = options.quantize;
@@ -837,11 +861,12 @@ pub fn export(
         pruning,
         flight: flight_name,
         results: check.results,
+        nir: graphs.iter().map(|(path, _)| path.clone()).collect(),
     };
     let flight_file = flight_path(out);
     if !report.passes() {
         // Nothing unchecked is left where a firmware build would pick it up.
-        for stale in [out, &report.parity, &flight_file] {
+        for stale in [out, &report.parity, &flight_file].into_iter().chain(report.nir.iter().map(PathBuf::as_path)) {
             match std::fs::remove_file(stale) {
                 Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(Error::io(stale, e)),
                 _ => {}
@@ -859,6 +884,9 @@ pub fn export(
     if let Some(controller_trace) = &parity.controller {
         let expected = if quantize.is_some() { &check.cascade_outputs } else { &controller_trace.outputs };
         write_flight(&flight_file, &parity, controller_trace, &log, expected)?;
+    }
+    for (path, graph) in &graphs {
+        graph.write(path)?;
     }
     Ok(report)
 }

@@ -7,7 +7,7 @@
 //!   in [`fused`]), the windows they learn from ([`dataset`]), the loss ([`loss`]),
 //!   training by BPTT with its checkpoints ([`train`]) and run configs ([`config`]),
 //!   export to the snn-infer artifact with its parity proof ([`export`]; in fixed point through
-//!   [`quantize`]), and a cascade as
+//!   [`quantize`]), NIR graphs in and out ([`nir`]), and a cascade as
 //!   deployed ([`deployment`]: an exported artifact loaded and checked, and the one
 //!   constructor of its onboard networks).
 //! - **The lab** ([`lab`]): the application that runs experiments with the library — the
@@ -41,6 +41,7 @@ pub mod lab;
 pub mod loss;
 pub mod model;
 pub mod neuron;
+pub mod nir;
 pub mod prune;
 pub mod quantize;
 pub mod simd;

@@ -70,6 +70,25 @@ enum Command {
         /// training data is at most SHARE (0: only those that never fire; without SHARE 1e-4).
         #[arg(long, value_name = "SHARE", num_args = 0..=1)]
         prune: Option<Option<f32>>,
+        /// Also write the checked networks as NIR graphs (HDF5): the estimator at PATH, a
+        /// cascade's controller beside it as `<PATH stem>.controller.nir`.
+        #[arg(long, value_name = "PATH")]
+        nir: Option<PathBuf>,
+    },
+    /// Read a NIR graph (e.g. written by snnTorch's `export_to_nir` or by `export --nir`)
+    /// into the starting checkpoint of the config's run, for `export`, `evaluate` and
+    /// `--resume` fine-tuning. The config gives the channels, their scales and the layer
+    /// sizes the graph must have.
+    ImportNir {
+        /// The NIR file.
+        nir: PathBuf,
+        /// Training config the network belongs to (its `out` directory receives the checkpoint).
+        #[arg(long)]
+        config: PathBuf,
+        /// The step the graph's time constants are read at, s (default: the graph's `dt`
+        /// metadata, else 0.01, the onboard 100 Hz; snnTorch writes for 1e-4).
+        #[arg(long)]
+        dt: Option<f64>,
     },
     /// Plot the spike-rate trade-off of training runs (e.g. one network at several
     /// `[sparsity]` targets): each run's best-epoch validation RMSE against its mean spike
@@ -198,12 +217,13 @@ fn main() -> ExitCode {
                 (None, None) => unreachable!("clap requires --config or --artifact"),
             }
         }
-        Some(Command::Export { estimator, controller, checkpoint, flight, stack, out, quantize, prune }) => {
+        Some(Command::ImportNir { nir, config, dt }) => import_nir(&nir, &config, dt),
+        Some(Command::Export { estimator, controller, checkpoint, flight, stack, out, quantize, prune, nir }) => {
             let prune = prune.map(|share| PruneAt {
                 threshold: share.unwrap_or(snn_train::prune::DEFAULT_CONTRIBUTION_THRESHOLD),
                 set_in: (Path::new("snn-train"), "--prune"),
             });
-            let options = ExportOptions { flight: flight.as_deref(), quantize, prune };
+            let options = ExportOptions { flight: flight.as_deref(), quantize, prune, nir: nir.as_deref() };
             export(&estimator, controller.as_deref(), &checkpoint, &stack, &out, options)
         }
         None => match &cli.train.config {
@@ -259,6 +279,9 @@ fn export(
         snn_train::export::flight_path(&report.artifact).display(),
     );
     println!("{}", snn_train::lab::report::parity_markdown(&report));
+    for nir in &report.nir {
+        println!("NIR graph {}", nir.display());
+    }
     if report.passes() {
         println!(
             "parity: every f32 runtime within {:e} of the trained model{}",
@@ -273,6 +296,40 @@ fn export(
              nothing was written",
         ))
     }
+}
+
+fn import_nir(nir: &Path, config: &Path, dt: Option<f64>) -> snn_train::error::Result<()> {
+    use snn_train::error::Error;
+    let resolved = TrainConfig::load(config, &[])?;
+    let graph = snn_train::nir::Graph::read(nir)?;
+    let dt_s = match (dt, graph.metadata.dt_s) {
+        (Some(dt), Some(file)) if dt != file => {
+            return Err(Error::file(nir, format!("was written for dt = {file} s (metadata `dt`), not --dt {dt}")));
+        }
+        (Some(dt), _) if !(dt.is_finite() && dt > 0.0) => {
+            return Err(Error::file(Path::new("snn-train"), format!("--dt must be a step > 0 s, not {dt}")));
+        }
+        (Some(dt), _) => dt,
+        (None, file) => file.unwrap_or(snn_train::nir::DEFAULT_DT_S),
+    };
+    let chain = graph.chain(nir, dt_s)?;
+    let device = resolved.config.backend.device(false);
+    let imported = snn_train::nir::into_network(nir, &graph, chain, &resolved, &device)?;
+    snn_train::train::save_initial(&resolved, &imported.network)?;
+    let (exact, leaks) = imported.exact_leaks;
+    println!(
+        "{} → {}: {} hidden layer(s) {:?} at dt = {dt_s} s; {exact} of {leaks} leaks exact in f32{}",
+        nir.display(),
+        snn_train::train::checkpoint_path(&resolved.run_dir, Which::Best).display(),
+        resolved.config.model.hidden.len(),
+        resolved.config.model.hidden,
+        if imported.folded_gain > 0.0 {
+            format!("; input gains up to 1 ± {:.3e} folded into the weights", imported.folded_gain)
+        } else {
+            String::new()
+        }
+    );
+    Ok(())
 }
 
 fn evaluate(config: &Path, checkpoint: &str, split: &str, logs: &[PathBuf]) -> snn_train::error::Result<()> {

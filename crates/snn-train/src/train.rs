@@ -328,6 +328,29 @@ pub fn load_weights(path: &Path, resolved: &Resolved, device: &Device) -> Result
     Ok(load_checkpoint(path, resolved, template)?.model)
 }
 
+/// Writes `model` as a run's starting point (an imported network): both checkpoints of
+/// `resolved`'s run directory, with no epoch done, so `export` and `evaluate` read it and
+/// training with `--resume` fine-tunes it. Refuses to overwrite a run's checkpoint.
+pub fn save_initial(resolved: &Resolved, model: &Network) -> Result<()> {
+    let run_dir = &resolved.run_dir;
+    let (latest, best) = checkpoint_paths(run_dir);
+    if let Some(existing) = [&latest, &best].into_iter().find(|p| p.exists()) {
+        return Err(Error::file(existing, "exists: point the config's `out` at another directory, or remove the run"));
+    }
+    std::fs::create_dir_all(run_dir).map_err(|e| Error::io(run_dir, e))?;
+    let state = RunState {
+        config: run_identity(resolved)?,
+        epochs_done: 0,
+        best_validation_loss: f64::INFINITY,
+        best_epoch: 0,
+        metrics: Vec::new(),
+        reference_loss: None,
+    };
+    let optim = optimizer(resolved);
+    save_checkpoint(&best, &state, model, &optim)?;
+    save_checkpoint(&latest, &state, model, &optim)
+}
+
 /// `metrics.csv`: per epoch, the losses, the validation RMSE per target, the validation
 /// spike rate per hidden layer (`val_spike_rate_layerL`, spiking networks) and, with several
 /// datasets, each dataset's (`val_loss@NAME`, `val_rmse_TARGET@NAME`).

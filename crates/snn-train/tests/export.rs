@@ -46,12 +46,17 @@ fn dataset() -> PathBuf {
 
 /// Trains one epoch of a quick config on the 30 s dataset.
 fn trained(config: &str, name: &str) -> Resolved {
+    trained_with(config, name, "")
+}
+
+/// Trains one epoch of `config` with `extra` TOML appended, on the 30 s dataset.
+fn trained_with(config: &str, name: &str, extra: &str) -> Resolved {
     let dir = std::env::temp_dir().join(format!("snn-export-test-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("train.toml");
     let text = format!(
-        "extends = {:?}\nout = {:?}\nepochs = 1\n[data]\ndataset = {:?}\n",
+        "extends = {:?}\nout = {:?}\nepochs = 1\n{extra}\n[data]\ndataset = {:?}\n",
         repo().join("configs").join(config).to_string_lossy(),
         dir.join("run").to_string_lossy(),
         dataset().to_string_lossy()
@@ -419,4 +424,351 @@ fn a_pruned_export_is_exact_against_the_pruned_networks_and_refuses_to_empty_a_l
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success());
     assert!(stderr.contains("snn-train: key `--prune`: must be a contribution share in [0, 1)"), "{stderr}");
+}
+
+// ---- NIR: export --nir, import-nir, and the reference clients ----
+
+/// The Python with `nir`, `norse` and `snntorch` (`scripts/nir-clients.sh` makes one), or
+/// `None`, said loudly, when `NIR_PYTHON` is not set.
+fn nir_python() -> Option<PathBuf> {
+    let python = std::env::var_os("NIR_PYTHON").map(PathBuf::from);
+    if python.is_none() {
+        eprintln!("WARNING: NIR_PYTHON is not set: the snnTorch and Norse checks are SKIPPED");
+    }
+    python
+}
+
+fn run_python(python: &Path, script: &str, args: &[&std::ffi::OsStr]) -> String {
+    let output = std::process::Command::new(python)
+        .args(["-W", "ignore"])
+        .arg(repo().join("tests/nir").join(script))
+        .args(args)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+    assert!(output.status.success(), "{script}: {stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    eprintln!("{stdout}");
+    stdout
+}
+
+/// `snn-train` with `args`: success, stdout and stderr.
+fn snn_train(args: &[&std::ffi::OsStr]) -> (bool, String, String) {
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_snn-train")).args(args).output().unwrap();
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    (output.status.success(), text(&output.stdout), text(&output.stderr))
+}
+
+/// A config of `config`'s run with its own `out` (where an import lands).
+fn sibling(config: &Resolved, name: &str) -> Resolved {
+    let path = config.path.with_file_name(format!("{name}.toml"));
+    let out = config.path.with_file_name(name);
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::write(&path, format!("extends = {:?}\nout = {:?}\n", config.path, out)).unwrap();
+    TrainConfig::load(&path, &[]).unwrap()
+}
+
+/// The paper-size cascade (estimator 6 → 150 → 150 ↺ → 3, pitch controller 130 ↺), one
+/// epoch trained, exported with its NIR graphs; once per test binary.
+fn paper_size_export() -> &'static (Resolved, Resolved, snn_train::export::ExportReport) {
+    static ONCE: std::sync::OnceLock<(Resolved, Resolved, snn_train::export::ExportReport)> =
+        std::sync::OnceLock::new();
+    ONCE.get_or_init(|| {
+        let estimator = trained_with("est.toml", "nir-est", "[fine_tune]\nepochs = 0");
+        let controller = trained("ctrl-pitch.toml", "nir-ctrl");
+        assert_eq!(
+            (&estimator.config.model.hidden[..], &controller.config.model.hidden[..]),
+            (&[150, 150][..], &[130][..])
+        );
+        let out = estimator.path.with_file_name("cascade.snn");
+        let nir = out.with_extension("nir");
+        let options = ExportOptions { nir: Some(&nir), ..ExportOptions::default() };
+        let report = export_cascade(&estimator, &controller, &out, options).unwrap();
+        assert!(report.passes(), "{:?}", report.results);
+        assert_eq!(report.nir, snn_train::export::nir_paths(&nir, 2));
+        (estimator, controller, report)
+    })
+}
+
+#[test]
+fn nir_export_import_export_gives_the_same_artifact_bit_for_bit() {
+    let (estimator, controller, first) = paper_size_export();
+    let imported: Vec<Resolved> = [estimator, controller]
+        .iter()
+        .zip(&first.nir)
+        .zip(["nir-est-imported", "nir-ctrl-imported"])
+        .map(|((config, graph), name)| {
+            let copy = sibling(config, name);
+            let (ok, stdout, stderr) =
+                snn_train(&["import-nir".as_ref(), graph.as_os_str(), "--config".as_ref(), copy.path.as_os_str()]);
+            assert!(ok, "{stderr}");
+            // Every leak parameter found exactly, and no gain to fold (ours are 1).
+            let leaks = 2 * config.config.model.hidden.iter().sum::<usize>();
+            assert!(stdout.contains(&format!("{leaks} of {leaks} leaks exact in f32")), "{stdout}");
+            assert!(!stdout.contains("folded"), "{stdout}");
+            copy
+        })
+        .collect();
+    let out = first.artifact.with_file_name("reimported.snn");
+    let nir = out.with_extension("nir");
+    let options = ExportOptions { nir: Some(&nir), ..ExportOptions::default() };
+    let second = export_cascade(&imported[0], &imported[1], &out, options).unwrap();
+    assert!(second.passes());
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&first.artifact).unwrap(), "artifacts differ");
+    for (a, b) in first.nir.iter().zip(&second.nir) {
+        assert_eq!(std::fs::read(a).unwrap(), std::fs::read(b).unwrap(), "{} and {} differ", a.display(), b.display());
+    }
+    // The graph says what it is: NIR's nodes, recurrence as a loop, our units as metadata.
+    let graph = snn_train::nir::Graph::read(&first.nir[0]).unwrap();
+    let names: Vec<&str> = graph.nodes.keys().map(String::as_str).collect();
+    assert_eq!(
+        names,
+        ["input", "layer0_input", "layer0_lif", "layer1_input", "layer1_lif", "layer1_recurrent", "output", "readout"]
+    );
+    assert!(graph.edges.contains(&("layer1_lif".into(), "layer1_recurrent".into())));
+    assert!(graph.edges.contains(&("layer1_recurrent".into(), "layer1_lif".into())));
+    assert_eq!(graph.metadata.dt_s, Some(0.01));
+    assert_eq!(graph.metadata.input_scale, estimator.config.data.input_scale);
+    assert_eq!(graph.metadata.output_channels, estimator.config.data.targets);
+    // An ANN has no NIR form: refused, naming the key, before anything is written.
+    let ann = trained("ann-est-quick.toml", "nir-ann");
+    let ann_nir = out.with_file_name("ann.nir");
+    let options = ExportOptions { nir: Some(&ann_nir), ..ExportOptions::default() };
+    let error = export(&ann, None, Which::Best, &out.with_file_name("ann.snn"), &stack(), options).unwrap_err();
+    assert!(error.to_string().contains("key `model.neuron`: NIR has no ReLU unit"), "{error}");
+    assert!(!ann_nir.exists());
+}
+
+#[test]
+fn norse_runs_our_nir_export_as_snn_infer_does() {
+    let Some(python) = nir_python() else { return };
+    let (_, _, report) = paper_size_export();
+    for (graph, prefix) in report.nir.iter().zip(["est", "ctrl"]) {
+        let stdout =
+            run_python(&python, "norse_parity.py", &[graph.as_os_str(), report.parity.as_os_str(), prefix.as_ref()]);
+        assert!(stdout.contains("identical on"), "{stdout}");
+    }
+}
+
+/// A numeric parameter of a NIR node: key, shape, values.
+type Parameter<'a> = (&'a str, Vec<u64>, Vec<f64>);
+/// A NIR node: name, type, parameters.
+type NodeSpec<'a> = (&'a str, &'a str, Vec<Parameter<'a>>);
+
+/// A NIR file of `nodes` and `edges`.
+fn write_nir(path: &Path, nodes: &[NodeSpec], edges: &[(&str, &str)]) {
+    let mut file = hdf5_pure::FileBuilder::new();
+    let mut root = file.create_group("node");
+    root.create_dataset("type").with_vlen_strings(&["NIRGraph"]).with_shape(&[]);
+    let flat: Vec<&str> = edges.iter().flat_map(|(a, b)| [*a, *b]).collect();
+    root.create_dataset("edges").with_vlen_strings(&flat).with_shape(&[edges.len() as u64, 2]);
+    let mut group = root.create_group("nodes");
+    for (name, kind, parameters) in nodes {
+        let mut node = group.create_group(name);
+        node.create_dataset("type").with_vlen_strings(&[kind]).with_shape(&[]);
+        for (key, shape, values) in parameters {
+            node.create_dataset(key).with_f64_data(values).with_shape(shape);
+        }
+        group.add_group(node.finish());
+    }
+    root.add_group(group.finish());
+    file.add_group(root.finish());
+    file.write(path).unwrap();
+}
+
+#[test]
+fn bad_nir_files_are_refused_in_one_line_naming_the_file_and_the_node() {
+    let dir = std::env::temp_dir().join(format!("snn-export-test-nir-bad-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("small.toml");
+    let run = dir.join("run");
+    std::fs::write(
+        &config,
+        format!(
+            "extends = {:?}\nout = {:?}\n[data]\ndataset = {:?}\n[model]\nhidden = [4]\nrecurrent = [false]\n",
+            repo().join("configs/est-quick.toml"),
+            run,
+            dataset()
+        ),
+    )
+    .unwrap();
+    // A valid 6 → CubaLIF(4) → 3 graph, then one fault at a time.
+    let lif = |tau_syn: f64| {
+        vec![
+            ("tau_syn", vec![4], vec![tau_syn, 0.05, 0.05, 0.05]),
+            ("tau_mem", vec![4], vec![0.04; 4]),
+            ("r", vec![4], vec![4.0; 4]),
+            ("v_leak", vec![4], vec![0.0; 4]),
+            ("v_threshold", vec![4], vec![1.0; 4]),
+            ("w_in", vec![4], vec![5.0, 5.0, 5.0, 5.0]),
+        ]
+    };
+    let linear = |rows: u64, cols: u64| vec![("weight", vec![rows, cols], vec![0.1; (rows * cols) as usize])];
+    let io = |n: f64| vec![("shape", vec![1], vec![n])];
+    let good = || {
+        vec![
+            ("input", "Input", io(6.0)),
+            ("w", "Linear", linear(4, 6)),
+            ("lif", "CubaLIF", lif(0.05)),
+            ("ro", "Linear", linear(3, 4)),
+            ("output", "Output", io(3.0)),
+        ]
+    };
+    let chain = [("input", "w"), ("w", "lif"), ("lif", "ro"), ("ro", "output")];
+    let import = |file: &Path, extra: &[&str]| {
+        let mut args: Vec<&std::ffi::OsStr> = vec!["import-nir".as_ref(), file.as_os_str(), "--config".as_ref()];
+        args.push(config.as_os_str());
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        snn_train(&args)
+    };
+    let refused = |file: &Path, extra: &[&str], expected: &str| {
+        let (ok, _, stderr) = import(file, extra);
+        assert!(!ok, "{} was accepted", file.display());
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(&file.display().to_string()) || stderr.contains("small.toml"), "{stderr}");
+        assert!(stderr.contains(expected), "expected {expected:?}, got {stderr}");
+        assert!(!run.join("best.bin").exists() && !run.join("checkpoint.bin").exists(), "{stderr}");
+    };
+
+    let text = dir.join("text.nir");
+    std::fs::write(&text, "not a graph\n").unwrap();
+    refused(&text, &[], "not an HDF5 file (so not NIR)");
+    let plain = dir.join("plain.h5");
+    let mut file = hdf5_pure::FileBuilder::new();
+    file.create_dataset("x").with_f64_data(&[1.0]);
+    file.write(&plain).unwrap();
+    refused(&plain, &[], "an HDF5 file but not NIR: it has no `node` group");
+
+    let variant = |name: &str, nodes: Vec<NodeSpec>, edges: &[(&str, &str)]| {
+        let path = dir.join(format!("{name}.nir"));
+        write_nir(&path, &nodes, edges);
+        path
+    };
+    let mut unknown = good();
+    unknown[2].1 = "Conv2d";
+    refused(&variant("unknown", unknown, &chain), &[], "node `lif`: type `Conv2d` cannot run on snn-infer");
+    let mut shape = good();
+    shape[1].2 = linear(4, 5);
+    refused(&variant("shape", shape, &chain), &[], "node `w`: weight is [4, 5] but its input has 6 values");
+    let mut missing = good();
+    missing[2].2.retain(|(key, _, _)| *key != "tau_mem");
+    refused(&variant("missing", missing, &chain), &[], "node `lif`: missing parameter `tau_mem`");
+    let mut nan = good();
+    nan[2].2 = lif(f64::NAN);
+    refused(&variant("nan", nan, &chain), &[], "node `lif`: `tau_syn`[0] = NaN is not finite");
+    let branch = variant("branch", good(), &[&chain[..], &[("w", "ro")]].concat());
+    refused(&branch, &[], "node `w`: branches to");
+    let dangling = variant("dangling", good(), &[&chain[..], &[("lif", "nowhere")]].concat());
+    refused(&dangling, &[], "edge `lif` → `nowhere`: there is no node `nowhere`");
+    let mut biased = good();
+    biased[1] = ("w", "Affine", [linear(4, 6), vec![("bias", vec![4], vec![0.0, 0.5, 0.0, 0.0])]].concat());
+    refused(&variant("bias", biased, &chain), &[], "node `w`: bias[1] = 0.5 ≠ 0");
+    // A graph of another shape than the config's network, and a step the time constants
+    // cannot have been written for.
+    let good_path = variant("good", good(), &chain);
+    let wide = dir.join("wide.toml");
+    std::fs::write(&wide, std::fs::read_to_string(&config).unwrap().replace("hidden = [4]", "hidden = [5]")).unwrap();
+    let (ok, _, stderr) =
+        snn_train(&["import-nir".as_ref(), good_path.as_os_str(), "--config".as_ref(), wide.as_os_str()]);
+    assert!(!ok && stderr.contains("wide.toml: key `model.hidden`: is [5], the graph's layers are [4]"), "{stderr}");
+    refused(&good_path, &["--dt", "0.1"], "node `lif`: tau_syn[0] = 5e-2 s is not longer than dt = 1e-1 s");
+
+    // The valid one imports: leaks 1 − dt/τ, gains w_in·r·dt²/(τ_syn·τ_mem) = 5·4·0.01²/(0.05·0.04) = 1.
+    let (ok, stdout, stderr) = import(&good_path, &[]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("8 of 8 leaks exact in f32") && !stdout.contains("folded"), "{stdout}");
+    let resolved = TrainConfig::load(&config, &[]).unwrap();
+    let model = load_weights(&run.join("best.bin"), &resolved, &resolved.config.backend.device(false)).unwrap();
+    let HiddenLayer::Spiking(layer) = &model.layers[0] else { panic!("spiking") };
+    let (a_i, a_v, theta) = layer.constants();
+    assert_eq!(host(a_i), [0.8_f32; 4]);
+    assert_eq!(host(a_v), [0.75_f32; 4]);
+    assert_eq!(host(theta), [1.0_f32; 4]);
+    // A second import would overwrite the run: refused.
+    let (ok, _, stderr) = import(&good_path, &[]);
+    assert!(
+        !ok && stderr.contains("checkpoint.bin: exists: point the config's `out` at another directory"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_network_written_by_snntorch_imports_exports_and_matches_snntorch() {
+    let Some(python) = nir_python() else { return };
+    let dir = std::env::temp_dir().join(format!("snn-export-test-snntorch-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    run_python(&python, "snntorch_export.py", &[dir.as_os_str()]);
+    // The estimator's channels in the network's own units (snnTorch has no scales).
+    let config = dir.join("snntorch.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "extends = {:?}\nout = {:?}\n[data]\ndataset = {:?}\ninput_scale = [1, 1, 1, 1, 1, 1]\n\
+             target_scale = [1, 1, 1]\n[model]\nhidden = [24, 24]\nrecurrent = [false, false]\n",
+            repo().join("configs/est-quick.toml"),
+            dir.join("run"),
+            dataset()
+        ),
+    )
+    .unwrap();
+    let graph = dir.join("snntorch.nir");
+    // snnTorch writes its time constants for dt = 1e-4 s: read at 0.01 they are refused.
+    let (ok, _, stderr) =
+        snn_train(&["import-nir".as_ref(), graph.as_os_str(), "--config".as_ref(), config.as_os_str()]);
+    assert!(!ok && stderr.contains("was the file written for another dt (--dt)?"), "{stderr}");
+    let (ok, stdout, stderr) = snn_train(&[
+        "import-nir".as_ref(),
+        graph.as_os_str(),
+        "--config".as_ref(),
+        config.as_os_str(),
+        "--dt".as_ref(),
+        "1e-4".as_ref(),
+    ]);
+    assert!(ok, "{stderr}");
+    eprintln!("{stdout}");
+
+    // snnTorch's run, per step: inputs, outputs, spike count per layer.
+    let reference = std::fs::read_to_string(dir.join("reference.csv")).unwrap();
+    let rows: Vec<Vec<f32>> =
+        reference.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    let steps = rows.len();
+    let inputs: Vec<f32> = rows.iter().flat_map(|r| r[..6].to_vec()).collect();
+
+    // The imported network in Burn, and its snn-infer artifact (exported with its parity check).
+    let resolved = TrainConfig::load(&config, &[]).unwrap();
+    let device = resolved.config.backend.device(false);
+    let model = load_weights(&resolved.run_dir.join("best.bin"), &resolved, &device).unwrap();
+    let x = burn::tensor::Tensor::<3>::from_data(burn::tensor::TensorData::new(inputs.clone(), [1, steps, 6]), &device);
+    let forward = model.forward_with(x, snn_train::model::Loop::Fused);
+    let burn_outputs = host(forward.output);
+    let burn_spikes: Vec<Vec<f32>> = forward.hidden.into_iter().map(host).collect();
+    let out = dir.join("snntorch.snn");
+    let report = export(&resolved, None, Which::Best, &out, &stack(), ExportOptions::default()).unwrap();
+    assert!(report.passes(), "{:?}", report.results);
+    let buffer = ArtifactBuf::new(&std::fs::read(&out).unwrap());
+    let artifact = buffer.parse().unwrap();
+    let network = artifact.estimator().unwrap();
+    let mut event = EventSnn::new(network, LifVecs::new(network.hidden_neurons())).unwrap();
+
+    let (mut agreeing, mut worst_burn, mut worst_infer) = (0, 0.0_f32, 0.0_f32);
+    let mut output = [0.0_f32; MAX_IO];
+    for (t, row) in rows.iter().enumerate() {
+        let mut x = [0.0_f32; MAX_IO];
+        x[..6].copy_from_slice(&row[..6]);
+        event.step(&x, &mut output);
+        let counts: Vec<f32> = burn_spikes.iter().map(|s| s[t * 24..(t + 1) * 24].iter().sum::<f32>()).collect();
+        agreeing += usize::from(counts == row[9..11]);
+        for o in 0..3 {
+            worst_burn = worst_burn.max((burn_outputs[t * 3 + o] - row[6 + o]).abs());
+            worst_infer = worst_infer.max((output[o] - row[6 + o]).abs());
+        }
+    }
+    let spikes: f32 = rows.iter().map(|r| r[9] + r[10]).sum();
+    eprintln!(
+        "snnTorch → NIR → snn-train → snn-infer over {steps} steps ({spikes} spikes): per-layer spike counts \
+         identical on {agreeing} steps; max |Δ output| Burn {worst_burn:e}, snn-infer {worst_infer:e}"
+    );
+    assert!(spikes > steps as f32, "the check needs a network that spikes");
+    assert!(agreeing as f64 >= 0.99 * steps as f64, "{agreeing} of {steps} steps agree");
+    assert!(worst_burn <= 1e-3 && worst_infer <= 1e-3, "{worst_burn} {worst_infer}");
 }

@@ -172,6 +172,16 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         assert!(summary.contains(&format!("| estimator | 8 → {}", artifact.estimator().unwrap().layers()[0].neurons)));
         assert!(snn_train::lab::onboard::parity_rows(&deployed, 1000).unwrap().len() > 1000);
         assert!(summary.contains("onboard cascade"), "{summary}");
+        // The spiking ones also as NIR graphs of the networks checked (pruned); an ANN has none.
+        let graphs = snn_train::export::nir_paths(&run.join("artifacts").join(format!("{name}.nir")), 2);
+        for (graph, hidden) in graphs.iter().zip([estimator, controller]) {
+            assert_eq!(graph.exists(), name.starts_with("snn"), "{}", graph.display());
+            if graph.exists() {
+                let graph = snn_train::nir::Graph::read(graph).unwrap();
+                let chain = graph.chain(Path::new("nir"), 0.01).unwrap();
+                assert_eq!(chain.layers.iter().map(|l| l.threshold.len()).sum::<usize>(), hidden);
+            }
+        }
     }
     // The fixed-point cascades: exported where they follow the trained ones closely enough
     // (their parity table says which), else reported and not deployed.

@@ -398,6 +398,8 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
         let find = |key: &str| trained.iter().find(|t| t.key == key);
         let (Some(estimator), Some(controller)) = (find(estimator_key), find(controller_key)) else { continue };
         let artifact = artifacts_dir.join(format!("{cascade}.snn"));
+        // The f32 spiking cascades also as NIR graphs, for snnTorch, Norse and the like.
+        let nir = (cascade.starts_with("snn-") && quantize.is_none()).then(|| artifact.with_extension("nir"));
         let stage = format!("export-{cascade}");
         let export_hash = export_cascade(
             &stages,
@@ -406,7 +408,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
             controller,
             &artifact,
             &stack,
-            ExportOptions { flight: Some(&parity_flight), quantize, prune },
+            ExportOptions { flight: Some(&parity_flight), quantize, prune, nir: nir.as_deref() },
             progress,
             &mut records,
         )?;
@@ -486,7 +488,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                     controller,
                     &artifact,
                     &stack,
-                    ExportOptions { flight: Some(&parity_flight), quantize: None, prune },
+                    ExportOptions { flight: Some(&parity_flight), quantize: None, prune, nir: None },
                     progress,
                     &mut records,
                 )?;
@@ -624,7 +626,10 @@ fn export_cascade(
     ]);
     let (parity, flight) = (crate::export::parity_path(artifact), crate::export::flight_path(artifact));
     let summary = artifact.with_extension("export.txt");
-    stages.run(stage, &export_hash, &[artifact, &parity, &flight, &summary], progress, records, |_| {
+    let nir = options.nir.map(|path| crate::export::nir_paths(path, 2)).unwrap_or_default();
+    let outputs: Vec<&Path> =
+        [artifact, &parity, &flight, &summary].into_iter().chain(nir.iter().map(PathBuf::as_path)).collect();
+    stages.run(stage, &export_hash, &outputs, progress, records, |_| {
         let report = crate::export::export(
             &estimator.resolved,
             Some(&controller.resolved),
