@@ -623,6 +623,7 @@ fn export_cascade(
         controller.hash.as_bytes(),
         width.as_bytes(),
         prune.as_bytes(),
+        if options.nir.is_some() { b"nir" } else { b"" },
     ]);
     let (parity, flight) = (crate::export::parity_path(artifact), crate::export::flight_path(artifact));
     let summary = artifact.with_extension("export.txt");
