@@ -554,25 +554,37 @@ type Parameter<'a> = (&'a str, Vec<u64>, Vec<f64>);
 /// A NIR node: name, type, parameters.
 type NodeSpec<'a> = (&'a str, &'a str, Vec<Parameter<'a>>);
 
-/// A NIR file of `nodes` and `edges`.
-fn write_nir(path: &Path, nodes: &[NodeSpec], edges: &[(&str, &str)]) {
+/// A nested NIR graph: name, nodes, edges.
+type Nested<'a> = (&'a str, Vec<NodeSpec<'a>>, Vec<(&'a str, &'a str)>);
+
+/// A NIR file of `nodes`, `nested` graphs among them, and `edges`.
+fn write_nir(path: &Path, nodes: &[NodeSpec], nested: &[Nested], edges: &[(&str, &str)]) {
     let mut file = hdf5_pure::FileBuilder::new();
     let mut root = file.create_group("node");
-    root.create_dataset("type").with_vlen_strings(&["NIRGraph"]).with_shape(&[]);
+    fill_graph(&mut root, nodes, nested, edges);
+    file.add_group(root.finish());
+    file.write(path).unwrap();
+}
+
+fn fill_graph(group: &mut hdf5_pure::GroupBuilder, nodes: &[NodeSpec], nested: &[Nested], edges: &[(&str, &str)]) {
+    group.create_dataset("type").with_vlen_strings(&["NIRGraph"]).with_shape(&[]);
     let flat: Vec<&str> = edges.iter().flat_map(|(a, b)| [*a, *b]).collect();
-    root.create_dataset("edges").with_vlen_strings(&flat).with_shape(&[edges.len() as u64, 2]);
-    let mut group = root.create_group("nodes");
+    group.create_dataset("edges").with_vlen_strings(&flat).with_shape(&[edges.len() as u64, 2]);
+    let mut children = group.create_group("nodes");
     for (name, kind, parameters) in nodes {
-        let mut node = group.create_group(name);
+        let mut node = children.create_group(name);
         node.create_dataset("type").with_vlen_strings(&[kind]).with_shape(&[]);
         for (key, shape, values) in parameters {
             node.create_dataset(key).with_f64_data(values).with_shape(shape);
         }
-        group.add_group(node.finish());
+        children.add_group(node.finish());
     }
-    root.add_group(group.finish());
-    file.add_group(root.finish());
-    file.write(path).unwrap();
+    for (name, inner_nodes, inner_edges) in nested {
+        let mut node = children.create_group(name);
+        fill_graph(&mut node, inner_nodes, &[], inner_edges);
+        children.add_group(node.finish());
+    }
+    group.add_group(children.finish());
 }
 
 #[test]
@@ -641,7 +653,7 @@ fn bad_nir_files_are_refused_in_one_line_naming_the_file_and_the_node() {
 
     let variant = |name: &str, nodes: Vec<NodeSpec>, edges: &[(&str, &str)]| {
         let path = dir.join(format!("{name}.nir"));
-        write_nir(&path, &nodes, edges);
+        write_nir(&path, &nodes, &[], edges);
         path
     };
     let mut unknown = good();
@@ -690,6 +702,44 @@ fn bad_nir_files_are_refused_in_one_line_naming_the_file_and_the_node() {
         !ok && stderr.contains("checkpoint.bin: exists: point the config's `out` at another directory"),
         "{stderr}"
     );
+    // Training resumes from the imported network (fine-tuning it): all the config's epochs.
+    let (ok, _, stderr) = snn_train(&["--config".as_ref(), config.as_os_str(), "--resume".as_ref()]);
+    assert!(ok, "{stderr}");
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let epochs = resolved.config.epochs + resolved.config.fine_tune.as_ref().map_or(0, |f| f.epochs);
+    assert_eq!(metrics.lines().count(), 1 + epochs, "{metrics}");
+
+    // A recurrent layer as snnTorch's older exporter nests it: a subgraph input → lif ⇄ w_rec,
+    // lif → output, flattened on import into the loop.
+    let recurrent_config = dir.join("recurrent.toml");
+    let recurrent_run = dir.join("recurrent-run");
+    std::fs::write(
+        &recurrent_config,
+        std::fs::read_to_string(&config)
+            .unwrap()
+            .replace("recurrent = [false]", "recurrent = [true]")
+            .replace(&format!("{run:?}"), &format!("{recurrent_run:?}")),
+    )
+    .unwrap();
+    let mut outer = good();
+    let inner_lif = outer.remove(2);
+    let w_rec = ("w_rec", "Linear", vec![("weight", vec![4, 4], (0..16).map(|k| k as f64 / 16.0).collect())]);
+    let sub: Nested = (
+        "rnn",
+        vec![("input", "Input", io(4.0)), inner_lif, w_rec, ("output", "Output", io(4.0))],
+        vec![("input", "lif"), ("lif", "w_rec"), ("w_rec", "lif"), ("lif", "output")],
+    );
+    let nested = dir.join("nested.nir");
+    write_nir(&nested, &outer, &[sub], &[("input", "w"), ("w", "rnn"), ("rnn", "ro"), ("ro", "output")]);
+    let (ok, _, stderr) =
+        snn_train(&["import-nir".as_ref(), nested.as_os_str(), "--config".as_ref(), recurrent_config.as_os_str()]);
+    assert!(ok, "{stderr}");
+    let resolved = TrainConfig::load(&recurrent_config, &[]).unwrap();
+    let model =
+        load_weights(&recurrent_run.join("best.bin"), &resolved, &resolved.config.backend.device(false)).unwrap();
+    let HiddenLayer::Spiking(layer) = &model.layers[0] else { panic!("spiking") };
+    let recurrent = host(layer.recurrent_weight.as_ref().expect("the loop became the recurrent projection").val());
+    assert_eq!(recurrent, (0..16).map(|k| k as f32 / 16.0).collect::<Vec<_>>());
 }
 
 #[test]
