@@ -52,6 +52,8 @@ pub struct Mapping {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExpectedRmse {
+    /// Madgwick roll and pitch against the Madgwick fed the logged IMU, deg.
+    pub attitude_deg: f64,
     /// RLS slow means against the RLS fed the logged attitude, deg.
     pub rls_deg: f64,
     /// PID offsets against the PID fed the logged references and RLS/yaw, deg (this also
@@ -203,9 +205,12 @@ impl Mapping {
         mapping.resolve(path, None)?;
         mapping.check_gains(path)?;
         let expected = mapping.expected_rmse;
-        for (key, value) in
-            [("rls_deg", expected.rls_deg), ("offset_deg", expected.offset_deg), ("pulse_us", expected.pulse_us)]
-        {
+        for (key, value) in [
+            ("attitude_deg", expected.attitude_deg),
+            ("rls_deg", expected.rls_deg),
+            ("offset_deg", expected.offset_deg),
+            ("pulse_us", expected.pulse_us),
+        ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(Error::key(path, format!("expected_rmse.{key}"), "must be finite and > 0"));
             }

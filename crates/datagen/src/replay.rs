@@ -198,6 +198,14 @@ pub(crate) fn replay_stages(log: &FlightLog, stack: &StackConfig) -> FlightLog {
     let mut stages = FlightLog::new(log.time_s().to_vec());
     let previous = |k: usize| k.saturating_sub(1);
 
+    // Madgwick's only input is the IMU: its stage is the chained replay's attitude, started
+    // from the first logged attitude and re-anchored to it after gaps as onboard (a real log
+    // begins mid-run); a loaded stack config is valid, so the replay runs.
+    if let Ok(replayed) = replay_stack(log, stack, Start::Logged) {
+        for column in Column::ATTITUDE {
+            stages.set(column, replayed.get(column).expect("the replay sets the attitude").to_vec());
+        }
+    }
     if let Some(attitude) = log.vectors(Column::ATTITUDE) {
         let mut slow = stack.slow_attitude(attitude[0]);
         let (mut pitch, mut roll) = (Vec::with_capacity(n), Vec::with_capacity(n));

@@ -3,7 +3,8 @@
 //! yaw quantity in another experiment or firmware build).
 //!
 //! Each check is a *stage* replay ([`crate::replay`]): the block is fed the logged values
-//! of its inputs, so a column is judged by itself. RLS slow means ← the logged attitude;
+//! of its inputs, so a column is judged by itself. Madgwick roll and pitch ← the logged
+//! IMU; RLS slow means ← the logged attitude;
 //! PID offsets ← the logged references and RLS pitch / yaw (this checks the references
 //! too: a reference is an input, seen only through the offset computed from it); pulses ←
 //! the logged offsets, through the offset CPG fitted to the pulses (offset-CPG experiments
@@ -139,6 +140,7 @@ impl Validation {
 /// The kinds of onboard column, each checked its own way.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {
+    Attitude,
     Rls,
     Reference,
     Offset,
@@ -147,6 +149,7 @@ enum Kind {
 
 fn kind(column: Column) -> Option<Kind> {
     match column {
+        Column::Roll | Column::Pitch => Some(Kind::Attitude),
         Column::PitchRls | Column::RollRls => Some(Kind::Rls),
         Column::RefPitch | Column::RefYaw => Some(Kind::Reference),
         Column::OffsetPitch | Column::OffsetYaw => Some(Kind::Offset),
@@ -191,15 +194,28 @@ pub fn validate(inputs: &Inputs, stack: &StackConfig) -> Validation {
     let rows = compared_rows(log);
     let stages = replay_stages(log, stack);
     let mut checks: Vec<Check> = Vec::new();
-    for column in [Column::PitchRls, Column::RollRls] {
-        checks.extend(output_check(
-            inputs,
-            column,
-            &stages,
-            &rows,
-            "RLS fed the logged attitude",
-            inputs.expected.rls_deg,
-        ));
+    // Roll and pitch, which the accelerometer observes; the heading drifts with the IMU's
+    // rounding, and the yaw PID's check (fed the logged yaw) judges the yaw column.
+    for column in [Column::Roll, Column::Pitch] {
+        let against = "Madgwick fed the logged IMU";
+        checks.extend(output_check(inputs, column, &stages, &rows, against, inputs.expected.attitude_deg));
+    }
+    for (column, input) in [(Column::PitchRls, Column::Pitch), (Column::RollRls, Column::Roll)] {
+        let check = match checks.iter().find(|c| c.column == input && c.is_mismatch()) {
+            Some(bad) => inputs.recorded(column).map(|recorded| Check {
+                column,
+                recorded: recorded.to_owned(),
+                against: String::new(),
+                agreement: None,
+                expected_rmse: inputs.expected.rls_deg,
+                verdict: Verdict::NotChecked(format!("its input {} disagrees", bad.column.name())),
+            }),
+            None => {
+                let against = "RLS fed the logged attitude";
+                output_check(inputs, column, &stages, &rows, against, inputs.expected.rls_deg)
+            }
+        };
+        checks.extend(check);
     }
     for channel in [PidChannel::Pitch, PidChannel::Yaw] {
         checks.extend(pid_checks(inputs, stack, channel, &rows, &checks));

@@ -64,6 +64,8 @@ fn correct_mapping_validates_every_onboard_column() {
             "A_offset_0.6_0.55_0.05_trial1.csv",
             "pitch_offset",
             &[
+                Column::Roll,
+                Column::Pitch,
                 Column::PitchRls,
                 Column::RollRls,
                 Column::RefPitch,
@@ -76,7 +78,7 @@ fn correct_mapping_validates_every_onboard_column() {
             Tracking::Yaw,
             "A_offset_0.15_0.0_0.0_trial1.csv",
             "yaw_offset",
-            &[Column::RefYaw, Column::OffsetYaw, Column::PwmLeft, Column::PwmRight][..],
+            &[Column::Roll, Column::Pitch, Column::RefYaw, Column::OffsetYaw, Column::PwmLeft, Column::PwmRight][..],
         ),
     ] {
         let path = recorded(&dir, name, &stack, tracking, |csv| csv);
@@ -124,6 +126,29 @@ fn swapped_rls_columns_are_named_with_what_they_agree_with() {
     assert!(instead.agreement.rmse < 0.1, "{instead:?}");
     assert!(matches!(verdict(&report, Column::OffsetPitch), Verdict::NotChecked(why) if why.contains("pitch_rls_deg")));
     assert!(matches!(verdict(&report, Column::PwmLeft), Verdict::NotChecked(_)));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn swapped_attitude_columns_are_refused_and_the_rls_fed_them_is_not_judged() {
+    let dir = common::scratch("validation-attitude");
+    let stack = stack();
+    let path = recorded(&dir, "A_offset_0.6_0.55_0.05_trial1.csv", &stack, Tracking::Pitch, |csv| {
+        swap_columns(&csv, "roll_6", "pitch_6")
+    });
+    let e = message(import_log(&path, None, false));
+    assert!(e.contains("column `pitch_6` (roll_deg): RMSE"), "{e}");
+    assert!(e.contains("column `roll_6` (pitch_deg): RMSE"), "{e}");
+    assert!(e.contains("(Madgwick fed the logged IMU"), "{e}");
+    assert_eq!(e.lines().count(), 1);
+    // Accepted: the RLS fed the swapped attitude is not judged; the PID, fed the logged RLS
+    // columns (not swapped), still is.
+    let (_, report) = import_log(&path, None, true).unwrap();
+    let mismatched: Vec<Column> = report.validation.mismatches().map(|c| c.column).collect();
+    assert!(mismatched.starts_with(&[Column::Roll, Column::Pitch]), "{mismatched:?}");
+    assert!(matches!(verdict(&report, Column::PitchRls), Verdict::NotChecked(why) if why.contains("pitch_deg")));
+    assert!(matches!(verdict(&report, Column::RollRls), Verdict::NotChecked(why) if why.contains("roll_deg")));
+    assert_eq!(verdict(&report, Column::OffsetPitch), &Verdict::Agrees);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -198,7 +223,7 @@ fn of_several_candidate_experiments_the_one_that_agrees_is_kept() {
     });
     let e = message(import_log(&path, None, false));
     assert!(e.contains("several experiments of the mapping agree with the replay"), "{e}");
-    assert!(e.contains("stroke_velocity: 4 columns agree | pitch_offset: 6 columns agree"), "{e}");
+    assert!(e.contains("stroke_velocity: 6 columns agree | pitch_offset: 8 columns agree"), "{e}");
     assert!(e.ends_with("name one with --experiment"), "{e}");
     let (_, report) = import_log(&path, Some("stroke_velocity"), false).unwrap();
     assert_eq!(report.experiment, "stroke_velocity");
