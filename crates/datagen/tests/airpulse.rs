@@ -98,10 +98,11 @@ fn real_logs_validate_with_the_gains_their_names_carry() {
 
     let pitch = PidChannel::Pitch;
     for (file, experiment, pid, gains, compared) in [
-        ("A_offset_0.6_0.55_0.05_trial2.csv", "pitch_offset", pitch, [0.6, 0.55, 0.05], 6),
-        ("A_offset_0.15_0.0_0.0_trial5.csv", "yaw_offset", PidChannel::Yaw, [0.15, 0.0, 0.0], 4),
+        // Roll and pitch, then RLS, reference, offset and pulses where the experiment has them.
+        ("A_offset_0.6_0.55_0.05_trial2.csv", "pitch_offset", pitch, [0.6, 0.55, 0.05], 8),
+        ("A_offset_0.15_0.0_0.0_trial5.csv", "yaw_offset", PidChannel::Yaw, [0.15, 0.0, 0.0], 6),
         // Not the stack's pitch gains (ki 0.55, kd 0.05).
-        ("A_strokvel_0.6_0.7_0.07_trial2.csv", "stroke_velocity", pitch, [0.6, 0.7, 0.07], 4),
+        ("A_strokvel_0.6_0.7_0.07_trial2.csv", "stroke_velocity", pitch, [0.6, 0.7, 0.07], 6),
     ] {
         let Some((_, report, _)) = import_and_replay("real_logs_validate_with_the_gains_their_names_carry", file, &[])
         else {
