@@ -696,6 +696,30 @@ fn bad_nir_files_are_refused_in_one_line_naming_the_file_and_the_node() {
     assert_eq!(host(a_i), [0.8_f32; 4]);
     assert_eq!(host(a_v), [0.75_f32; 4]);
     assert_eq!(host(theta), [1.0_f32; 4]);
+    // Gains other than 1 are folded into the incoming weights: w_in doubled doubles them.
+    let gained_run = dir.join("gained-run");
+    let gained_config = dir.join("gained.toml");
+    std::fs::write(
+        &gained_config,
+        std::fs::read_to_string(&config).unwrap().replace(&format!("{run:?}"), &format!("{gained_run:?}")),
+    )
+    .unwrap();
+    let mut gained = good();
+    for (key, _, values) in &mut gained[2].2 {
+        if *key == "w_in" {
+            values[1] = 10.0;
+        }
+    }
+    let gained_path = variant("gained", gained, &chain);
+    let (ok, stdout, stderr) =
+        snn_train(&["import-nir".as_ref(), gained_path.as_os_str(), "--config".as_ref(), gained_config.as_os_str()]);
+    assert!(ok && stdout.contains("input gains up to 1 ± 1.000e0 folded into the weights"), "{stdout}{stderr}");
+    let gained = load_weights(&gained_run.join("best.bin"), &resolved, &resolved.config.backend.device(false)).unwrap();
+    let HiddenLayer::Spiking(layer) = &gained.layers[0] else { panic!("spiking") };
+    let weights = host(layer.input_weight.val());
+    assert!(weights[..6].iter().chain(&weights[12..]).all(|&w| w == 0.1_f32), "{weights:?}");
+    assert!(weights[6..12].iter().all(|&w| w == 0.2_f32), "neuron 1's row doubled: {weights:?}");
+
     // A second import would overwrite the run: refused.
     let (ok, _, stderr) = import(&good_path, &[]);
     assert!(
