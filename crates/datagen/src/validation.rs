@@ -66,6 +66,18 @@ pub struct Check {
 }
 
 impl Check {
+    /// A mapped column that could not be compared, and why.
+    fn not_checked(column: Column, recorded: &str, expected_rmse: f64, why: String) -> Check {
+        Check {
+            column,
+            recorded: recorded.to_owned(),
+            against: String::new(),
+            agreement: None,
+            expected_rmse,
+            verdict: Verdict::NotChecked(why),
+        }
+    }
+
     pub fn is_mismatch(&self) -> bool {
         matches!(self.verdict, Verdict::Mismatch { .. })
     }
@@ -202,13 +214,9 @@ pub fn validate(inputs: &Inputs, stack: &StackConfig) -> Validation {
     }
     for (column, input) in [(Column::PitchRls, Column::Pitch), (Column::RollRls, Column::Roll)] {
         let check = match checks.iter().find(|c| c.column == input && c.is_mismatch()) {
-            Some(bad) => inputs.recorded(column).map(|recorded| Check {
-                column,
-                recorded: recorded.to_owned(),
-                against: String::new(),
-                agreement: None,
-                expected_rmse: inputs.expected.rls_deg,
-                verdict: Verdict::NotChecked(format!("its input {} disagrees", bad.column.name())),
+            Some(bad) => inputs.recorded(column).map(|recorded| {
+                let why = format!("its input {} disagrees", bad.column.name());
+                Check::not_checked(column, recorded, inputs.expected.rls_deg, why)
             }),
             None => {
                 let against = "RLS fed the logged attitude";
@@ -240,14 +248,7 @@ pub fn validate(inputs: &Inputs, stack: &StackConfig) -> Validation {
             (None, None) => "no offset CPG in this experiment: nothing replays the pulses",
             (None, Some(_)) => "an offset column it is fed does not agree",
         };
-        checks.push(Check {
-            column,
-            recorded: recorded.to_owned(),
-            against: String::new(),
-            agreement: None,
-            expected_rmse: inputs.expected.pulse_us,
-            verdict: Verdict::NotChecked(why.to_owned()),
-        });
+        checks.push(Check::not_checked(column, recorded, inputs.expected.pulse_us, why.to_owned()));
     }
     Validation { checks }
 }
@@ -326,9 +327,7 @@ fn pid_checks(
     let not_checked = |why: String| -> Vec<Check> {
         [(reference, recorded_reference), (offset, recorded_offset)]
             .into_iter()
-            .filter_map(|(column, recorded)| {
-                Some(check(column, recorded?, String::new(), None, Verdict::NotChecked(why.clone())))
-            })
+            .filter_map(|(column, recorded)| Some(Check::not_checked(column, recorded?, expected, why.clone())))
             .collect()
     };
     let (Some(recorded_reference), Some(recorded_offset)) = (recorded_reference, recorded_offset) else {

@@ -479,16 +479,14 @@ fn discrete(
 }
 
 fn write_node(group: &mut GroupBuilder, node: &Node) {
-    let mut kind = |name: &str| {
-        group.create_dataset("type").with_vlen_strings(&[name]).with_shape(&[]);
+    let kind = match node {
+        Node::Input { .. } => "Input",
+        Node::Output { .. } => "Output",
+        Node::Linear(_) => "Linear",
+        Node::Affine(..) => "Affine",
+        Node::CubaLif(_) => "CubaLIF",
     };
-    match node {
-        Node::Input { .. } => kind("Input"),
-        Node::Output { .. } => kind("Output"),
-        Node::Linear(_) => kind("Linear"),
-        Node::Affine(..) => kind("Affine"),
-        Node::CubaLif(_) => kind("CubaLIF"),
-    }
+    group.create_dataset("type").with_vlen_strings(&[kind]).with_shape(&[]);
     match node {
         Node::Input { size } | Node::Output { size } => {
             group.create_dataset("shape").with_i64_data(&[*size as i64]);

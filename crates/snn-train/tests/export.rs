@@ -417,12 +417,9 @@ fn a_pruned_export_is_exact_against_the_pruned_networks_and_refuses_to_empty_a_l
     assert!(error.contains("removes every neuron of hidden layer"), "{error}");
     assert!(!dir.join("empty.snn").exists());
     // The CLI refuses a share outside [0, 1) before any work, naming the flag.
-    let output = std::process::Command::new(env!("CARGO_BIN_EXE_snn-train"))
-        .args(["export", "--estimator", "est.toml", "--out", "x.snn", "--prune", "1.5"])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(!output.status.success());
+    let args = ["export", "--estimator", "est.toml", "--out", "x.snn", "--prune", "1.5"];
+    let (ok, _, stderr) = snn_train(&args.map(std::ffi::OsStr::new));
+    assert!(!ok);
     assert!(stderr.contains("snn-train: key `--prune`: must be a contribution share in [0, 1)"), "{stderr}");
 }
 
