@@ -92,6 +92,7 @@ const PATH_KEYS: &[&str] = &[
     "data.dataset",
     "datagen",
     "mapping",
+    "real_training.synthetic",
     "real_logs",
     "networks.estimator",
     "networks.pitch_controller",

@@ -15,6 +15,7 @@
 //! the job.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -31,6 +32,7 @@ use crate::harness::{FlightRecord, FlightSetup, fly};
 use crate::imu::ImuConfig;
 use crate::log::FlightLog;
 use crate::replay::{Start, replay_stack};
+use crate::residual::{ResidualConfig, ResidualInjection, ResidualLibrary, ResidualSource};
 use crate::scenario::{ScenarioConfig, ScenarioPilot};
 use crate::simulator::{FlightVariation, InvalidValue, SimulatorConfig};
 
@@ -38,6 +40,8 @@ use crate::simulator::{FlightVariation, InvalidValue, SimulatorConfig};
 pub const GENERATOR: &str = concat!("datagen ", env!("CARGO_PKG_VERSION"));
 const MANIFEST: &str = "manifest.toml";
 const IN_PROGRESS: &str = ".in-progress.toml";
+/// Mixed into a flight's seed for its residual stream ("RESIDUAL").
+const RESIDUAL_SEED: u64 = 0x5245_5349_4455_414c;
 
 /// Train/validation/test shares of the flights.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -89,15 +93,41 @@ pub struct DatasetConfig {
     pub variation: VariationConfig,
     pub simulator: SimulatorConfig,
     pub imu: ImuConfig,
+    /// Recorded residuals added to the simulated IMU (`crate::residual`); off when absent.
+    #[serde(default, skip_serializing_if = "ResidualConfig::is_default")]
+    pub residual: ResidualConfig,
     pub demonstrations: Vec<ScenarioConfig>,
     pub scenarios: Vec<ScenarioConfig>,
 }
 
-/// A config with its stack, checked.
+/// A config with its stack, checked, and the recorded residuals its flights draw from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ResolvedConfig {
     pub dataset: DatasetConfig,
     pub stack: StackConfig,
+    /// Set by [`ResolvedConfig::with_residuals`]; flights fly without residuals while none.
+    pub residuals: Option<Arc<ResidualLibrary>>,
+}
+
+impl ResolvedConfig {
+    /// This config drawing its residuals from `library`.
+    pub fn with_residuals(self, library: ResidualLibrary) -> ResolvedConfig {
+        ResolvedConfig { residuals: Some(Arc::new(library)), ..self }
+    }
+
+    /// Refuses a config (read from `path`) that injects residuals without recorded ones to
+    /// draw from.
+    pub fn check_residuals(&self, path: &Path) -> Result<()> {
+        let missing = self.residuals.as_ref().is_none_or(|l| l.is_empty());
+        if self.dataset.residual.is_on() && missing {
+            return Err(Error::key(
+                path,
+                "residual.scale",
+                "> 0 needs recorded flights with flapping runs to cut residuals from (datagen generate --residuals DIR)",
+            ));
+        }
+        Ok(())
+    }
 }
 
 fn invalid(path: &Path, e: InvalidValue) -> Error {
@@ -117,7 +147,7 @@ impl DatasetConfig {
         let stack_path = path.parent().unwrap_or(Path::new(".")).join(&dataset.stack);
         let stack: StackConfig = crate::config::load(&stack_path, &[])?;
         stack.validate().map_err(|e| Error::key(&stack_path, e.key, format!("must be {}", e.expected)))?;
-        Ok(ResolvedConfig { dataset, stack })
+        Ok(ResolvedConfig { dataset, stack, residuals: None })
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
@@ -165,6 +195,9 @@ impl DatasetConfig {
             .validate()
             .map_err(|e| invalid(path, InvalidValue { key: format!("simulator.{}", e.key), ..e }))?;
         self.imu.validate().map_err(|e| invalid(path, InvalidValue { key: format!("imu.{}", e.key), ..e }))?;
+        self.residual
+            .validate()
+            .map_err(|e| invalid(path, InvalidValue { key: format!("residual.{}", e.key), ..e }))?;
         for (group, list, minutes) in [
             ("demonstrations", &self.demonstrations, self.demonstration_minutes),
             ("scenarios", &self.scenarios, self.synthetic_minutes),
@@ -250,6 +283,9 @@ pub struct Manifest {
     /// The recorded logs a real dataset was imported from.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recorded: Option<crate::real::RealSource>,
+    /// The recorded logs a generated dataset's residuals were cut from.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub residuals: Vec<ResidualSource>,
     pub stack: StackConfig,
     pub flights: Vec<FlightEntry>,
 }
@@ -413,6 +449,11 @@ pub fn fly_entry<E: Estimator, C: Controller>(
         parked_s: d.parked_s,
         duration_s: entry.duration_s,
         resting_attitude_deg: [0.0, resting_pitch, rng.random_range(-180.0..180.0)],
+        residual: config.residuals.as_deref().filter(|_| d.residual.is_on()).map(|library| ResidualInjection {
+            library,
+            scale: d.residual.scale,
+            seed: entry.seed ^ RESIDUAL_SEED,
+        }),
     };
     let mut pilot = ScenarioPilot::new(scenario, stack.sample_period_s(), &mut rng);
     fly(&setup, cascade, &mut pilot, &mut rng)
@@ -443,11 +484,16 @@ pub fn generate(
     out: &Path,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<GenerationSummary> {
+    config.check_residuals(config_path)?;
     let manifest = Manifest {
         generator: GENERATOR.to_owned(),
         seed: config.dataset.seed,
         config: Some(config.dataset.clone()),
         recorded: None,
+        residuals: match &config.residuals {
+            Some(library) if config.dataset.residual.is_on() => library.sources.clone(),
+            _ => Vec::new(),
+        },
         stack: config.stack,
         flights: plan(config),
     };

@@ -20,6 +20,7 @@ use snn_infer::stack::StackConfig;
 
 use crate::imu::ImuConfig;
 use crate::log::{Column, FlightLog};
+use crate::residual::ResidualInjection;
 use crate::scenario::Pilot;
 use crate::simulator::{FlightVariation, Simulator, SimulatorConfig, WingInput};
 
@@ -38,6 +39,8 @@ pub struct FlightSetup<'a> {
     pub duration_s: f32,
     /// Resting attitude on the ground, deg (body labels).
     pub resting_attitude_deg: [f32; 3],
+    /// Recorded residuals added to the IMU while flapping; none: the IMU model alone.
+    pub residual: Option<ResidualInjection<'a>>,
 }
 
 /// A flown flight.
@@ -65,6 +68,8 @@ pub fn fly<E: Estimator, C: Controller>(
     let mut sim = Simulator::new(&simulator, setup.variation, stack.mounting, dt, setup.resting_attitude_deg);
     let mut imu = setup.imu.randomised(rng).init(rng);
     let servo_delay = simulator.randomisation.servo_delay_steps(dt, rng);
+    // Drawn from a stream of its own: the flight's own stream is the same with or without.
+    let mut residual = setup.residual.map(|r| (r.library.stream(r.seed), r.scale));
     let mut servo: VecDeque<WingInput> = VecDeque::with_capacity(servo_delay + 1);
 
     // Firmware start-up: bias from stationary samples (bounded, in case it never settles).
@@ -108,7 +113,10 @@ pub fn fly<E: Estimator, C: Controller>(
         let flying = t >= setup.parked_s;
         let amplitude = if flying { stack.cpg.amplitude_deg } else { 0.0 };
         let vibration = amplitude / setup.simulator.nominal_amplitude_deg;
-        let reading = imu.read(&motion, vibration, dt, rng);
+        let mut reading = imu.read(&motion, vibration, dt, rng);
+        if let Some((stream, scale)) = residual.as_mut().filter(|_| vibration > 0.0) {
+            reading = imu.perturbed(reading, stream.next_row(), *scale * vibration);
+        }
         let sample = ImuSample { gyro_dps: [0, 1, 2].map(|i| reading.gyro_dps[i] - bias_dps[i]), acc_g: reading.acc_g };
         let pilot_step = pilot.step(dt, rng);
         let decision = cascade.decide(&sample, &pilot_step.references);

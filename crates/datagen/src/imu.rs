@@ -147,6 +147,20 @@ impl Imu {
         ImuReading { gyro_dps: gyro, acc_g: acc }
     }
 
+    /// `reading` plus `gain` times `extra` (gyro x, y, z in deg/s, then accelerometer in g),
+    /// clipped to the ranges.
+    pub fn perturbed(&self, reading: ImuReading, extra: [f32; 6], gain: f32) -> ImuReading {
+        let c = &self.config;
+        ImuReading {
+            gyro_dps: std::array::from_fn(|a| {
+                (reading.gyro_dps[a] + gain * extra[a]).clamp(-c.gyro_range_dps, c.gyro_range_dps)
+            }),
+            acc_g: std::array::from_fn(|a| {
+                (reading.acc_g[a] + gain * extra[3 + a]).clamp(-c.acc_range_g, c.acc_range_g)
+            }),
+        }
+    }
+
     /// Current gyro bias, deg/s.
     pub fn bias_dps(&self) -> [f32; 3] {
         self.bias_dps

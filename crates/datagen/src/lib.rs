@@ -17,6 +17,7 @@ pub mod mapping;
 pub mod metrics;
 pub mod real;
 pub mod replay;
+pub mod residual;
 pub mod scenario;
 pub mod simulator;
 pub mod spectral;

@@ -10,6 +10,7 @@ use datagen::import::{GainSource, ImportOptions, ImportReport, import, import_wi
 use datagen::log::FlightLog;
 use datagen::mapping::Mapping;
 use datagen::replay::{ChannelAgreement, ReplayReport, Start, WARMUP_ROWS, replay};
+use datagen::residual::ResidualLibrary;
 use datagen::validation::{Validation, Verdict};
 use datagen::{Error, Result, config};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -53,6 +54,16 @@ enum Command {
         /// Dataset config.
         #[arg(long, default_value = "configs/datagen.toml")]
         config: PathBuf,
+        /// Override a dataset config value, e.g. `--set residual.scale=1.0`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Recorded logs (files, or folders of `*.csv`) to cut the residuals of
+        /// `[residual]` from.
+        #[arg(long, value_name = "LOG_OR_DIR", num_args = 1..)]
+        residuals: Vec<PathBuf>,
+        /// Import mapping of the residuals' logs.
+        #[arg(long, default_value = "configs/airpulse.toml")]
+        mapping: PathBuf,
         /// Dataset directory (created; an interrupted run in it is finished).
         #[arg(long)]
         out: PathBuf,
@@ -84,9 +95,13 @@ enum Command {
     },
     /// Compare the simulator with the real logs: the same statistics on both, side by side.
     Calibrate {
-        /// Dataset config (its simulator and demonstration scenarios are flown).
+        /// Dataset config (its simulator and demonstration scenarios are flown; with
+        /// `[residual]` on, the residuals are cut from the calibration logs only).
         #[arg(long, default_value = "configs/datagen.toml")]
         config: PathBuf,
+        /// Override a dataset config value, e.g. `--set residual.scale=1.0`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
         /// Folder of recorded logs to compare with.
         #[arg(long, default_value = "../shared/data/airpulse")]
         real: PathBuf,
@@ -147,8 +162,31 @@ fn run(cli: Cli) -> Result<()> {
             log.write(&out)?;
             print_import(&recorded, &out, &report);
         }
-        Command::Generate { config, out } => {
-            let resolved = DatasetConfig::load(&config)?;
+        Command::Generate { config, overrides, residuals, mapping, out } => {
+            let mut resolved = DatasetConfig::load_with(&config, &overrides)?;
+            if resolved.dataset.residual.is_on() {
+                let mut logs = Vec::new();
+                for path in &residuals {
+                    if path.is_dir() {
+                        logs.extend(datagen::real::recorded_logs(path)?);
+                    } else {
+                        logs.push(path.clone());
+                    }
+                }
+                let library = ResidualLibrary::from_recorded(
+                    &logs,
+                    &mapping,
+                    &Mapping::load(&mapping)?,
+                    &resolved.stack,
+                    &resolved.dataset.residual,
+                )?;
+                for source in &library.sources {
+                    println!("residuals: {} segments from {}", source.segments, source.log);
+                }
+                resolved = resolved.with_residuals(library);
+            } else if !residuals.is_empty() {
+                return Err(Error::key(&config, "residual.scale", "must be > 0 for --residuals to be used"));
+            }
             let bar = ProgressBar::new(dataset::plan(&resolved).len() as u64).with_style(
                 ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} flights ({eta} left)")
                     .expect("valid template")
@@ -186,8 +224,8 @@ fn run(cli: Cli) -> Result<()> {
                 g.reused
             );
         }
-        Command::Calibrate { config, real, mapping: mapping_path, flights, calibrate_on } => {
-            let resolved = DatasetConfig::load(&config)?;
+        Command::Calibrate { config, overrides, real, mapping: mapping_path, flights, calibrate_on } => {
+            let mut resolved = DatasetConfig::load_with(&config, &overrides)?;
             let mapping = Mapping::load(&mapping_path)?;
             let dt = f64::from(resolved.stack.sample_period_s());
             let recorded = datagen::real::recorded_logs(&real)?;
@@ -203,6 +241,16 @@ fn run(cli: Cli) -> Result<()> {
                     statistics(&log, dt).ok_or_else(|| Error::file(path, "too few flapping rows to compare"))?;
                 let calibration = calibrate_on.is_empty() || calibrate_on.iter().any(|n| named(path, n));
                 columns.push(RealLog { name: stem(path), calibration, stats });
+            }
+            if resolved.dataset.residual.is_on() {
+                let on: Vec<PathBuf> = recorded
+                    .iter()
+                    .filter(|p| calibrate_on.is_empty() || calibrate_on.iter().any(|n| named(p, n)))
+                    .cloned()
+                    .collect();
+                let residual = resolved.dataset.residual;
+                let library = ResidualLibrary::from_recorded(&on, &mapping_path, &mapping, &resolved.stack, &residual)?;
+                resolved = resolved.with_residuals(library);
             }
             let simulated: Vec<Statistics> = dataset::demonstration_flights(&resolved, flights)
                 .iter()

@@ -103,7 +103,7 @@ pub fn label(onboard: &FlightLog, stack: &StackConfig) -> FlightLog {
     labels
 }
 
-fn sha256(bytes: &[u8]) -> String {
+pub(crate) fn sha256(bytes: &[u8]) -> String {
     Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
@@ -183,6 +183,7 @@ pub fn build(
             mapping_sha256: sha256(&mapping_bytes),
             logs: hashes,
         }),
+        residuals: Vec::new(),
         stack: *stack,
         flights: flights.iter().map(|(entry, _, _)| entry.clone()).collect(),
     };

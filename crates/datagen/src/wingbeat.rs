@@ -12,13 +12,24 @@ const PEAK_FRACTION: f64 = 0.9;
 /// The wingbeat period in rows, or `None` when the log shows no wingbeat.
 pub fn period_rows(log: &FlightLog) -> Option<usize> {
     match log.get(Column::CpgPhase) {
+        Some(phase) => period_from_phase(log, phase).map(|p| (p.round() as usize).max(1)),
+        None => period_from_imu(log).map(|(lag, _)| lag),
+    }
+}
+
+/// The wingbeat period in rows, fractional: from the CPG phase, or the IMU's
+/// self-similarity peak refined between rows (a parabola through the peak lag and its
+/// neighbours) — for models that fold many beats onto one, where a whole-row period would
+/// slip a fraction of a row per beat.
+pub fn period_rows_fractional(log: &FlightLog) -> Option<f64> {
+    match log.get(Column::CpgPhase) {
         Some(phase) => period_from_phase(log, phase),
-        None => period_from_imu(log),
+        None => period_from_imu(log).map(|(_, refined)| refined),
     }
 }
 
 /// `2π` over the mean CPG phase advance per row while flapping (contiguous rows only).
-fn period_from_phase(log: &FlightLog, phase: &[f32]) -> Option<usize> {
+fn period_from_phase(log: &FlightLog, phase: &[f32]) -> Option<f64> {
     let amplitude = log.get(Column::CpgAmplitude);
     let gaps = log.gap_steps();
     let (mut advance, mut rows) = (0.0_f64, 0usize);
@@ -29,12 +40,13 @@ fn period_from_phase(log: &FlightLog, phase: &[f32]) -> Option<usize> {
         }
     }
     let advance = advance / rows.max(1) as f64;
-    (rows > 0 && advance > 0.0).then(|| ((std::f64::consts::TAU / advance).round() as usize).max(1))
+    (rows > 0 && advance > 0.0).then(|| std::f64::consts::TAU / advance)
 }
 
 /// The lag, within the wingbeat band, at which the three gyro axes together are most
-/// self-similar: the peak of their summed autocorrelation over contiguous rows.
-fn period_from_imu(log: &FlightLog) -> Option<usize> {
+/// self-similar: the peak of their summed autocorrelation over contiguous rows; and that
+/// peak refined between rows.
+fn period_from_imu(log: &FlightLog) -> Option<(usize, f64)> {
     let sample_period_s = sample_period_s(log)?;
     let shortest = (1.0 / (IMU_SEARCH_HZ[1] * sample_period_s)).floor().max(2.0) as usize;
     let longest = (1.0 / (IMU_SEARCH_HZ[0] * sample_period_s)).ceil() as usize;
@@ -74,7 +86,12 @@ fn period_from_imu(log: &FlightLog) -> Option<usize> {
             let c = correlations[i];
             c >= PEAK_FRACTION * best && c >= correlations[i - 1] && c >= correlations[i + 1]
         })
-        .map(|i| shortest - 1 + i)
+        .map(|i| {
+            let (before, peak, after) = (correlations[i - 1], correlations[i], correlations[i + 1]);
+            let curvature = before - 2.0 * peak + after;
+            let shift = if curvature < 0.0 { (0.5 * (before - after) / curvature).clamp(-0.5, 0.5) } else { 0.0 };
+            (shortest - 1 + i, (shortest - 1 + i) as f64 + shift)
+        })
 }
 
 /// The logging period: the median time per elapsed sample over the rows.
@@ -135,6 +152,16 @@ mod tests {
             .collect();
         log.set(Column::CpgPhase, phase);
         assert_eq!(period_rows(&log), Some(25));
+        assert!((period_rows_fractional(&log).unwrap() - 25.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_fractional_period_lies_between_rows() {
+        // 3.25 Hz at 100 Hz: 30.77 rows (the whole-row search says 31).
+        let log = beating(3.25, 3000);
+        assert_eq!(period_rows(&log), Some(31));
+        let period = period_rows_fractional(&log).unwrap();
+        assert!((period - 100.0 / 3.25).abs() < 0.05, "{period}");
     }
 
     #[test]

@@ -96,6 +96,7 @@ fn setup<'a>(config: &'a datagen::dataset::ResolvedConfig, frequency_hz: f32, du
         parked_s: 2.0,
         duration_s,
         resting_attitude_deg: [0.0, -20.0, 0.0],
+        residual: None,
     }
 }
 
@@ -105,7 +106,7 @@ fn undulation_follows_the_flapping_frequency() {
     for frequency in [2.6_f32, 3.25, 3.9] {
         let mut stack = config.stack;
         stack.cpg.frequency_hz = frequency;
-        let resolved = datagen::dataset::ResolvedConfig { dataset: config.dataset.clone(), stack };
+        let resolved = datagen::dataset::ResolvedConfig { stack, ..config.clone() };
         let mut pilot = StepPilot { before_deg: -20.0, after_deg: -20.0, step_at_s: 0.0, t_s: 0.0 };
         let mut rng = StdRng::seed_from_u64(5);
         let log = fly(&setup(&resolved, frequency, 30.0), &mut baseline(&stack), &mut pilot, &mut rng).log;
