@@ -138,6 +138,16 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                 .collect();
             assert_eq!(held_out, std::slice::from_ref(&name), "{name}");
             assert!(manifest.flights.iter().all(|f| f.group == datagen::dataset::Group::Real));
+            // The fold's synthetic flights (pipeline.toml's `real_training.synthetic`, found from
+            // this folder) carry the residuals of the other logs, never its own.
+            let synthetic = datagen::dataset::Manifest::load(&fold.join("synthetic")).unwrap();
+            let sources: Vec<&str> = synthetic.residuals.iter().map(|s| s.log.as_str()).collect();
+            let others: Vec<String> = logs
+                .iter()
+                .map(|l| l.file_name().unwrap().to_string_lossy().into_owned())
+                .filter(|l| *l != name)
+                .collect();
+            assert_eq!(sources, others, "{name}");
             for network in ["est", "ann-est"] {
                 let metrics = std::fs::read_to_string(fold.join("train").join(network).join("metrics.csv")).unwrap();
                 assert!(metrics.lines().next().unwrap().contains("val_loss@synthetic"), "{name} {network}");
@@ -294,6 +304,31 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     }
     expected.push("report".to_owned());
     assert_eq!(ran, expected);
+
+    // Another synthetic config for the folds (another file; then the same file, its residual
+    // scale changed) redoes each fold's synthetic flights, its two estimators and their
+    // exports, and the report; nothing else.
+    if let Some(real) = &real {
+        let mut expected: Vec<String> = Vec::new();
+        for log in datagen::real::recorded_logs(real).unwrap() {
+            let stem = log.file_stem().unwrap().to_string_lossy().into_owned();
+            for stage in ["synthetic", "train-est", "export-snn-pitch", "train-ann-est", "export-ann-pitch"] {
+                expected.push(format!("fold-{stem}-{stage}"));
+            }
+        }
+        expected.push("report".to_owned());
+        let scaled = dir.join("datagen-scaled.toml");
+        let overrides = [format!("real_training.synthetic = {}", quoted(&scaled))];
+        let base = quoted(&repo().join("configs/datagen-residual.toml"));
+        for scale in [0.5, 0.7] {
+            std::fs::write(&scaled, format!("extends = {base}\n[residual]\nscale = {scale}\n")).unwrap();
+            let loaded = LoadedPipeline::load(&config, &overrides).unwrap();
+            let changed = snn_train::lab::pipeline::run(&loaded, &Quiet).unwrap();
+            let ran: Vec<String> =
+                changed.stages.iter().filter(|s| s.outcome != Outcome::Skipped).map(|s| s.name.clone()).collect();
+            assert_eq!(ran, expected, "scale {scale}");
+        }
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -315,6 +350,7 @@ fn bad_pipeline_configs_are_refused_naming_the_key() {
     refused(&["networks.unknown=\"x.toml\""], "unknown");
     refused(&["real_training.weight=0.0"], "real_training.weight");
     refused(&["real_training.window_steps=0"], "real_training.window_steps");
+    refused(&["real_training.synthetic=\"/nonexistent/datagen.toml\""], "real_training.synthetic");
     refused(&["export.prune_threshold=1.5"], "key `export.prune_threshold`: must be a contribution share in [0, 1)");
     refused(&["export.prune_threshold=-0.1"], "export.prune_threshold");
     let _ = std::fs::remove_dir_all(&dir);

@@ -16,6 +16,7 @@ use std::time::Instant;
 use datagen::atomic::write_atomically;
 use datagen::dataset::{DatasetConfig, Manifest, ResolvedConfig, Split};
 use datagen::log::FlightLog;
+use datagen::residual::ResidualLibrary;
 use datagen::scenario::Channels;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -88,6 +89,11 @@ pub struct RealTraining {
     pub stride_steps: usize,
     /// Folds run: the first `folds` usable logs (file order) are each held out once; 0: all.
     pub folds: usize,
+    /// Dataset config of the folds' synthetic flights, relative to this file (`datagen_overrides`
+    /// applied); with `[residual]` on, their residuals are cut from the fold's training logs
+    /// only. None: the folds train on the pipeline's dataset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub synthetic: Option<PathBuf>,
 }
 
 /// `[networks]`: training configs. Their `data.dataset` and `out` are replaced by the
@@ -240,6 +246,8 @@ pub struct LoadedPipeline {
     pub datagen: PathBuf,
     pub mapping: PathBuf,
     pub real_logs: Option<PathBuf>,
+    /// `real_training.synthetic`, resolved.
+    pub fold_synthetic: Option<PathBuf>,
     networks: Vec<(&'static str, PathBuf)>,
 }
 
@@ -285,6 +293,12 @@ impl LoadedPipeline {
             if r.window_steps == 0 || r.stride_steps == 0 {
                 return Err(Error::key(path, "real_training.window_steps", "and stride_steps must be ≥ 1"));
             }
+            if let Some(synthetic) = r.synthetic.as_ref().map(|s| folder.join(s))
+                && !synthetic.is_file()
+            {
+                let message = format!("{} is not a dataset config file", synthetic.display());
+                return Err(Error::key(path, "real_training.synthetic", message));
+            }
         }
         let real_logs = config.real_logs.as_ref().map(|r| folder.join(r));
         if let Some(real) = &real_logs
@@ -297,11 +311,36 @@ impl LoadedPipeline {
             datagen: folder.join(&config.datagen),
             mapping: folder.join(&config.mapping),
             real_logs,
+            fold_synthetic: config.real_training.as_ref().and_then(|r| r.synthetic.as_ref()).map(|s| folder.join(s)),
             networks,
             path: path.to_path_buf(),
             config,
         })
     }
+}
+
+/// A fold's synthetic dataset config (at `path`, with `overrides`), drawing its residuals from
+/// every recorded log of `folder` but `held_out` (imported in `real_dir`).
+fn fold_synthetic_config(
+    path: &Path,
+    overrides: &[String],
+    folder: &Path,
+    real_dir: &Path,
+    held_out: &str,
+) -> Result<ResolvedConfig> {
+    let config = DatasetConfig::load_with(path, overrides)?;
+    if !config.dataset.residual.is_on() {
+        return Ok(config);
+    }
+    let segment_rows = config.dataset.residual.segment_rows(config.stack.sample_period_s());
+    let mut library = ResidualLibrary::default();
+    for file in datagen::real::recorded_logs(folder)? {
+        let name = file.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        if name != held_out {
+            library.add_recorded(&file, &FlightLog::read(&real_dir.join(&name))?, segment_rows)?;
+        }
+    }
+    Ok(config.with_residuals(library))
 }
 
 fn canonical(path: &Path, overrides: &[String]) -> Result<Vec<u8>> {
@@ -455,6 +494,25 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 let split = datagen::real::RealSplit { validation: Vec::new(), test: vec![held_out.clone()] };
                 datagen::real::build(folder, &pipeline.mapping, &stack, &split, true, &dataset_dir).map(drop)
             })?;
+            // The fold's synthetic flights carry the residuals of its training logs only.
+            let synthetic_dir = fold_dir.join("synthetic");
+            let synthetic = pipeline.fold_synthetic.as_ref().map(|config| (config, &synthetic_dir));
+            let mut synthetic_hash = String::new();
+            if let Some((config_path, synthetic_dir)) = synthetic {
+                synthetic_hash = hash(&[
+                    b"fold-synthetic",
+                    VERSION,
+                    &canonical(config_path, &c.datagen_overrides)?,
+                    &canonical(&stack_path, &[])?,
+                    fold_hash.as_bytes(),
+                ]);
+                let stage = format!("fold-{stem}-synthetic");
+                stages.run(&stage, &synthetic_hash, &[synthetic_dir], progress, &mut records, |_| {
+                    let config = fold_synthetic_config(config_path, &c.datagen_overrides, folder, &real_dir, held_out)?;
+                    let generate = |d, t| progress.flights(d, t);
+                    datagen::dataset::generate(config_path, &config, synthetic_dir, &generate).map(drop)
+                })?;
+            }
             let mut fold = Fold { log: held_out.clone(), artifacts: Vec::new() };
             for (cascade, estimator_key, controller_key) in
                 [("snn-pitch", "estimator", "pitch_controller"), ("ann-pitch", "ann_estimator", "ann_pitch_controller")]
@@ -463,6 +521,9 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 let (Some(base), Some(controller)) = (find(estimator_key), find(controller_key)) else { continue };
                 let mut resolved = base.resolved.clone();
                 resolved.run_dir = fold_dir.join("train").join(&resolved.config.name);
+                if let Some((_, synthetic_dir)) = synthetic {
+                    resolved.datasets[0].path = synthetic_dir.clone();
+                }
                 resolved.datasets.push(ResolvedDataset {
                     name: "real".to_owned(),
                     path: dataset_dir.clone(),
@@ -472,8 +533,14 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                     key: "real_training".to_owned(),
                     window_key: "real_training.window_steps".to_owned(),
                 });
-                let train_hash =
-                    hash(&[b"fold-train", VERSION, base.hash.as_bytes(), fold_hash.as_bytes(), real_text.as_bytes()]);
+                let train_hash = hash(&[
+                    b"fold-train",
+                    VERSION,
+                    base.hash.as_bytes(),
+                    fold_hash.as_bytes(),
+                    real_text.as_bytes(),
+                    synthetic_hash.as_bytes(),
+                ]);
                 let stage = format!("fold-{stem}-train-{}", resolved.config.name);
                 stages.run(&stage, &train_hash, &[&resolved.run_dir], progress, &mut records, |_| {
                     crate::train::train(&resolved, true, progress.training()).map(drop)
