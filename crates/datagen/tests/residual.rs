@@ -7,7 +7,7 @@ mod common;
 use datagen::dataset::{self, DatasetConfig, Manifest, ResolvedConfig};
 use datagen::log::{Column, FlightLog};
 use datagen::mapping::Mapping;
-use datagen::residual::{BEATS, ResidualLibrary, segments};
+use datagen::residual::{ResidualLibrary, segments};
 use snn_infer::cascade::Cascade;
 
 /// A short flight config with residuals on at `scale`.
@@ -21,23 +21,6 @@ fn config(scale: f32) -> ResolvedConfig {
     DatasetConfig::load_with(&common::config("datagen.toml"), &overrides).unwrap()
 }
 
-/// A recorded-like flapping log at 100 Hz of `rows` rows: a 3.25 Hz wingbeat with a CPG
-/// phase, and on each axis a deterministic aperiodic wobble that the wingbeat model leaves.
-fn recorded(rows: usize) -> FlightLog {
-    let t: Vec<f64> = (0..rows).map(|k| k as f64 * 0.01).collect();
-    let phase: Vec<f64> = t.iter().map(|t| std::f64::consts::TAU * 3.25 * t).collect();
-    let mut log = FlightLog::new(t.clone());
-    log.set(Column::GapSteps, vec![0.0; rows]);
-    log.set(Column::CpgPhase, phase.iter().map(|p| snn_infer::angle::wrap_phase_rad(*p as f32)).collect());
-    log.set(Column::CpgAmplitude, vec![40.0; rows]);
-    for (i, &c) in Column::GYRO.iter().chain(&Column::ACC).enumerate() {
-        let scale = [500.0, 500.0, 80.0, 1.0, 0.2, 1.2][i];
-        let values = (0..rows).map(|k| (scale * (phase[k].sin() + 0.05 * (17.3 * t[k] + i as f64).sin())) as f32);
-        log.set(c, values.collect());
-    }
-    log
-}
-
 fn baseline_flight(config: &ResolvedConfig) -> FlightLog {
     let entry = &dataset::plan(config)[0];
     let stack = dataset::flight_stack(config, entry);
@@ -48,14 +31,16 @@ fn baseline_flight(config: &ResolvedConfig) -> FlightLog {
 
 #[test]
 fn a_flight_adds_its_drawn_residual_while_flapping_only() {
-    // One segment: the flight's draw cannot but start at its first row.
-    let reach = (BEATS / 2) as f64 * 100.0 / 3.25;
-    let rows = 2 * (reach.ceil() as usize + 2) + 300;
-    let log = recorded(rows);
-    let segment = segments(&log, 300).remove(0);
+    // A simulated flight of 8 s (its IMU noise and vibration are what the wingbeat model
+    // leaves) stands for a recorded one: 6 s of flapping, one segment of 3 s, so the flight's
+    // draw cannot but start at its first row.
+    let overrides = ["flight_duration_s=8.0".to_owned()];
+    let long = DatasetConfig::load_with(&common::config("datagen.toml"), &overrides).unwrap();
+    let recorded = dataset::generate_flight(&long, &dataset::plan(&long)[0]);
+    let segment = segments(&recorded, 300).remove(0);
+    assert!(segment[0].iter().all(|v| *v != 0.0), "{:?}", segment[0]);
     let mut library = ResidualLibrary::default();
-    assert_eq!(library.add("recorded.csv", "00", &log, 300), 1);
-
+    assert_eq!(library.add("recorded.csv", "00", &recorded, 300), 1);
     let scale = 0.5;
     let plain = baseline_flight(&config(scale));
     let with = baseline_flight(&config(scale).with_residuals(library));
