@@ -228,3 +228,31 @@ fn logs_that_contradict_the_replay_are_refused() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn residual_injection_errors_are_one_line_and_write_nothing() {
+    let dir = common::scratch("bad-residual");
+    let out = dir.join("data");
+    let out_arg = out.to_string_lossy().into_owned();
+    let residual = common::config("datagen-residual.toml").to_string_lossy().into_owned();
+    let default = common::config("datagen.toml").to_string_lossy().into_owned();
+    // On, without logs to cut residuals from.
+    let e = fails(&["generate", "--config", &residual, "--out", &out_arg], &out).stderr;
+    assert!(e.contains("datagen-residual.toml") && e.contains("key `residual.scale`"), "{e}");
+    // Logs given while residuals are off.
+    let log = write(&dir, "log.csv", GOOD_LOG.as_bytes());
+    let e = fails(&["generate", "--config", &default, "--residuals", &log, "--out", &out_arg], &out).stderr;
+    assert!(e.contains("key `residual.scale`: must be > 0 for --residuals"), "{e}");
+    // A bad value, named by its key.
+    let e =
+        fails(&["generate", "--config", &residual, "--set", "residual.segment_s=-2", "--out", &out_arg], &out).stderr;
+    assert!(e.contains("key `residual.segment_s`: must be finite and > 0"), "{e}");
+    // A folder without recorded logs.
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let e =
+        fails(&["generate", "--config", &residual, "--residuals", &empty.to_string_lossy(), "--out", &out_arg], &out)
+            .stderr;
+    assert!(e.contains("empty: holds no recorded logs"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -94,6 +94,20 @@ fn real_logs_give_residuals_and_the_dataset_names_them() {
     .unwrap();
     assert_eq!(library.sources.len(), logs.len());
     assert!(library.sources.iter().map(|s| s.segments).sum::<usize>() >= 10, "{:?}", library.sources);
+    // The yaw-offset log alone: its longest flapping run (221 rows) holds no 2 s segment with
+    // the model's two beats either side; refused naming the file.
+    let short = dir.join("A_offset_0.15_0.0_0.0_trial5.csv");
+    let mapping = Mapping::load(&mapping_path).unwrap();
+    let error = ResidualLibrary::from_recorded(
+        std::slice::from_ref(&short),
+        &mapping_path,
+        &mapping,
+        &config.stack,
+        &config.dataset.residual,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(error.contains("A_offset_0.15_0.0_0.0_trial5.csv") && error.contains("2 s"), "{error}");
 
     let out = common::scratch("residual-real").join("data");
     let path = common::config("datagen.toml");
