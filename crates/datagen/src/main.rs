@@ -234,20 +234,16 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(unknown) = calibrate_on.iter().find(|n| !recorded.iter().any(|p| named(p, n))) {
                 return Err(Error::file(&real, format!("--calibrate-on {unknown}: no such .csv log here")));
             }
+            let is_calibration = |p: &Path| calibrate_on.is_empty() || calibrate_on.iter().any(|n| named(p, n));
             let mut columns: Vec<RealLog> = Vec::new();
             for path in &recorded {
                 let (log, _) = import(path, &mapping_path, &mapping, &resolved.stack, None)?;
                 let stats =
                     statistics(&log, dt).ok_or_else(|| Error::file(path, "too few flapping rows to compare"))?;
-                let calibration = calibrate_on.is_empty() || calibrate_on.iter().any(|n| named(path, n));
-                columns.push(RealLog { name: stem(path), calibration, stats });
+                columns.push(RealLog { name: stem(path), calibration: is_calibration(path), stats });
             }
             if resolved.dataset.residual.is_on() {
-                let on: Vec<PathBuf> = recorded
-                    .iter()
-                    .filter(|p| calibrate_on.is_empty() || calibrate_on.iter().any(|n| named(p, n)))
-                    .cloned()
-                    .collect();
+                let on: Vec<PathBuf> = recorded.iter().filter(|p| is_calibration(p)).cloned().collect();
                 let residual = resolved.dataset.residual;
                 let library = ResidualLibrary::from_recorded(&on, &mapping_path, &mapping, &resolved.stack, &residual)?;
                 resolved = resolved.with_residuals(library);
