@@ -163,7 +163,7 @@ fn lif_autodiff<B: Backend, C: CheckpointStrategy>(
     let host = lif_host::<B>(inner, input_kind, surrogate_slope);
     let dims = host.dims;
     let trace = kernel::lif_forward(dims, &host.input, &host.params());
-    let spikes = from_host::<B, 3>(trace.spikes.clone(), [dims.batch, dims.steps, dims.neurons], &device);
+    let spikes = from_host::<B, 3>(kernel::copied(&trace.spikes), [dims.batch, dims.steps, dims.neurons], &device);
     let state = LifState { host, trace };
     let nodes = [input_node, weight_node, current_node, voltage_node, threshold_node];
     match recurrent_node {
@@ -232,7 +232,7 @@ fn rnn_autodiff<B: Backend, C: CheckpointStrategy>(
     let dims = dims_of(&input, &input_weight);
     let (input, input_weight, recurrent) = (to_host::<B>(input), to_host::<B>(input_weight), to_host::<B>(recurrent));
     let hidden = kernel::relu_rnn_forward(dims, &input, &input_weight, &recurrent);
-    let output = from_host::<B, 3>(hidden.clone(), [dims.batch, dims.steps, dims.neurons], &device);
+    let output = from_host::<B, 3>(kernel::copied(&hidden), [dims.batch, dims.steps, dims.neurons], &device);
     match RnnBackward.prepare::<C>([input_node, weight_node, recurrent_node]).compute_bound().stateful() {
         OpsKind::Tracked(prep) => prep.finish(RnnState { dims, input, input_weight, recurrent, hidden }, output),
         OpsKind::UnTracked(prep) => prep.finish(output),
@@ -376,7 +376,7 @@ impl<B: Backend> Backward<B, 2> for LinearBackward {
         let grad_output = to_host::<B>(grad_output);
         if ops.parents[0].is_some() {
             // dL/dx = δ·W
-            let mut grad_input = vec![0.0; rows * m];
+            let mut grad_input = kernel::zeroed(rows * m);
             simd::gemm(rows, n, m, &grad_output, &to_host::<B>(weight), false, false, &mut grad_input);
             register!(B, ops, grads, &device, 0, grad_input, &[dims.batch, dims.steps, m]);
         }
@@ -398,11 +398,11 @@ fn linear_forward<B: Backend>(input: FloatTensor<B>, weight: FloatTensor<B>) -> 
     let (rows, m, n) = (dims.batch * dims.steps, dims.inputs, dims.neurons);
     let (input, weight) = (to_host::<B>(input), to_host::<B>(weight));
     let output = if n >= 16 {
-        let mut output = vec![0.0; rows * n];
+        let mut output = kernel::zeroed(rows * n);
         simd::gemm(rows, m, n, &input, &weight, true, false, &mut output);
         output
     } else {
-        let mut transposed = vec![0.0; n * rows];
+        let mut transposed = kernel::zeroed(n * rows);
         simd::gemm(n, m, rows, &weight, &input, true, false, &mut transposed);
         kernel::transpose(&transposed, n, rows)
     };

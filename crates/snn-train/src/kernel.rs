@@ -58,6 +58,21 @@ impl Dims {
     }
 }
 
+/// `len` zeros, written by the worker threads: a layer's buffers are tens of MB each, and
+/// zeroing them on the calling thread alone would serialise a share of every step.
+pub fn zeroed(len: usize) -> Vec<f32> {
+    let mut buffer = Vec::with_capacity(len);
+    buffer.par_extend(rayon::iter::repeat_n(0.0_f32, len));
+    buffer
+}
+
+/// A copy of `values`, made by the worker threads (as [`zeroed`]).
+pub fn copied(values: &[f32]) -> Vec<f32> {
+    let mut buffer = Vec::with_capacity(values.len());
+    buffer.par_extend(values.par_iter().copied());
+    buffer
+}
+
 /// `[rows, cols]` → `[cols, rows]`.
 pub fn transpose(matrix: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut out = vec![0.0; rows * cols];
@@ -88,6 +103,39 @@ pub enum InputKind {
 /// (measured on this 2-core machine: the gemm runs ~8× more flops per cycle than the adds).
 const EVENT_DRIVEN_MAX_DENSITY: f32 = 0.12;
 
+/// Calls `f(j)` for every `j` where `row[j] ≠ 0`, `j` ascending (the order of the dense
+/// products' terms). A word of flags per 32 entries, built branch-free so that it
+/// vectorises, then its set bits: a sparse row costs a few compares per 32 entries.
+#[inline(always)]
+fn for_each_spike(row: &[f32], mut f: impl FnMut(usize)) {
+    for (c, chunk) in row.chunks(32).enumerate() {
+        let mut flags = chunk.iter().enumerate().fold(0_u32, |flags, (b, s)| flags | (u32::from(*s != 0.0) << b));
+        while flags != 0 {
+            f(32 * c + flags.trailing_zeros() as usize);
+            flags &= flags - 1;
+        }
+    }
+}
+
+/// Steps ahead that the backward pass asks for its trace rows. It walks each of its
+/// sequences' rows backwards in lockstep — four traces of 16 sequences, more streams than a
+/// CPU's prefetcher follows — so it names them itself (measured: −7% per training step).
+const PREFETCH_STEPS: usize = 4;
+
+/// Asks the CPU to bring `data` into its caches (a hint: no effect on any result).
+#[inline(always)]
+fn prefetch(data: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    for line in data.chunks(16) {
+        // SAFETY: a prefetch reads nothing and cannot fault; the address is inside `data`.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(line.as_ptr().cast());
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
+}
+
 /// Whether the rows of `u` are sparse enough for event-driven products.
 fn event_driven(kind: InputKind, u: &[f32]) -> bool {
     kind == InputKind::Spikes && {
@@ -101,6 +149,8 @@ fn event_driven(kind: InputKind, u: &[f32]) -> bool {
 /// ascending, a multiply then an add, each rounded — as snn-infer's runtimes add it onto
 /// the leaked current. For spike trains, adding the rows of the inputs that spiked (the
 /// event-driven products) gives the same bits: a 0/1 product is exact.
+// Inlined, so that it compiles at its caller's instruction set (the kernels' clones).
+#[inline(always)]
 fn add_projection(
     event: bool,
     rows: usize,
@@ -115,13 +165,12 @@ fn add_projection(
     }
     for r in 0..rows {
         let row = &mut i[r * neurons..(r + 1) * neurons];
-        for (j, _) in u[r * inputs..(r + 1) * inputs].iter().enumerate().filter(|(_, s)| **s != 0.0) {
-            add(row, &w_by_input[j * neurons..(j + 1) * neurons]);
-        }
+        for_each_spike(&u[r * inputs..(r + 1) * inputs], |j| add(row, &w_by_input[j * neurons..(j + 1) * neurons]));
     }
 }
 
 /// `dW += δᵀ·u` over rows (`d_w: [neurons, inputs]`), event-driven for spike inputs.
+#[inline(always)]
 fn project_weight_gradient(
     kind: InputKind,
     rows: usize,
@@ -137,9 +186,9 @@ fn project_weight_gradient(
         true => {
             for r in 0..rows {
                 let d = &delta[r * neurons..(r + 1) * neurons];
-                for (j, _) in u[r * inputs..(r + 1) * inputs].iter().enumerate().filter(|(_, s)| **s != 0.0) {
-                    add(&mut d_w_by_input[j * neurons..(j + 1) * neurons], d);
-                }
+                for_each_spike(&u[r * inputs..(r + 1) * inputs], |j| {
+                    add(&mut d_w_by_input[j * neurons..(j + 1) * neurons], d)
+                });
             }
         }
     }
@@ -195,7 +244,7 @@ pub fn lif_forward(dims: Dims, input: &[f32], params: &LifParams) -> LifTrace {
     // Column j of R (the weights from presynaptic neuron j) as a contiguous row.
     let r_by_source = params.recurrent.map(|r| transpose(r, n, n));
     let mut trace =
-        LifTrace { spikes: vec![0.0; dims.len()], voltage: vec![0.0; dims.len()], current: vec![0.0; dims.len()] };
+        LifTrace { spikes: zeroed(dims.len()), voltage: zeroed(dims.len()), current: zeroed(dims.len()) };
     let (chunk, input_chunk) = (BATCH_CHUNK * dims.steps * n, BATCH_CHUNK * dims.steps * m);
     trace
         .spikes
@@ -239,7 +288,7 @@ pub fn lif_forward(dims: Dims, input: &[f32], params: &LifParams) -> LifTrace {
                     }
                     if r_by_source.is_some() {
                         active.clear();
-                        active.extend((0..n).filter(|&k| s[k] > 0.0));
+                        for_each_spike(s, |k| active.push(k));
                     }
                     spikes[row..row + n].copy_from_slice(s);
                     voltage[row..row + n].copy_from_slice(v);
@@ -266,7 +315,7 @@ pub fn lif_backward(
     assert_eq!(grad_spikes.len(), dims.len(), "gradient shape");
     let (n, m) = (dims.neurons, dims.inputs);
     let (chunk, input_chunk) = (BATCH_CHUNK * dims.steps * n, BATCH_CHUNK * dims.steps * m);
-    let mut grad_input = vec![0.0_f32; if input_gradient { dims.input_len() } else { 0 }];
+    let mut grad_input = zeroed(if input_gradient { dims.input_len() } else { 0 });
     // Without an input gradient there is nothing to write: one empty slice per chunk.
     let outputs: Vec<&mut [f32]> = if input_gradient {
         grad_input.chunks_mut(input_chunk).collect()
@@ -289,13 +338,24 @@ pub fn lif_backward(
             let mut dv_next = vec![0.0_f32; sequences * n];
             let mut di_next = vec![0.0_f32; sequences * n];
             let mut g = vec![0.0_f32; sequences * n];
+            // Cut to the layer's width, so that the loops over the neurons carry no bounds checks
+            // and vectorise.
+            let (a_i, a_v, theta) = (&params.current_leak[..n], &params.voltage_leak[..n], &params.threshold[..n]);
             for t in (0..dims.steps).rev() {
+                if let Some(ahead) = t.checked_sub(PREFETCH_STEPS) {
+                    for b in 0..sequences {
+                        let row = (b * dims.steps + ahead) * n;
+                        for trace in [grad_spikes, voltage, spikes, current] {
+                            prefetch(&trace[row..row + n]);
+                        }
+                    }
+                }
                 // dL/ds[t]: downstream, through the own reset at t + 1, through R at t + 1.
                 for b in 0..sequences {
                     let row = (b * dims.steps + t) * n;
-                    for k in 0..n {
-                        let j = b * n + k;
-                        g[j] = grad_spikes[row + k] - params.voltage_leak[k] * voltage[row + k] * dv_next[j];
+                    let (grad_s, v) = (&grad_spikes[row..row + n], &voltage[row..row + n]);
+                    for (k, (g, dv_next)) in g[b * n..(b + 1) * n].iter_mut().zip(&dv_next[b * n..(b + 1) * n]).enumerate() {
+                        *g = grad_s[k] - a_v[k] * v[k] * dv_next;
                     }
                 }
                 if let Some(r) = params.recurrent {
@@ -307,12 +367,14 @@ pub fn lif_backward(
                     let (g, dv_next, di_next) =
                         (&g[b * n..(b + 1) * n], &mut dv_next[b * n..(b + 1) * n], &mut di_next[b * n..(b + 1) * n]);
                     let d_current = &mut d_current[row..row + n];
+                    let d_threshold = &mut d_threshold[..n];
+                    let slope = params.surrogate_slope;
                     // Branch-free over the neurons, so that it vectorises.
                     for k in 0..n {
-                        let u = v[k] - params.threshold[k];
-                        let surrogate = 1.0 / (1.0 + params.surrogate_slope * u * u);
-                        let dv = g[k] * surrogate + dv_next[k] * params.voltage_leak[k] * (1.0 - s[k]);
-                        let di = dv + di_next[k] * params.current_leak[k];
+                        let u = v[k] - theta[k];
+                        let surrogate = 1.0 / (1.0 + slope * u * u);
+                        let dv = g[k] * surrogate + dv_next[k] * a_v[k] * (1.0 - s[k]);
+                        let di = dv + di_next[k] * a_i[k];
                         d_current[k] = di;
                         d_threshold[k] -= g[k] * surrogate;
                         dv_next[k] = dv;
@@ -321,6 +383,7 @@ pub fn lif_backward(
                     if t > 0 {
                         let p = row - n;
                         let (i_prev, v_prev, s_prev) = (&current[p..p + n], &voltage[p..p + n], &spikes[p..p + n]);
+                        let (d_current_leak, d_voltage_leak) = (&mut d_current_leak[..n], &mut d_voltage_leak[..n]);
                         for k in 0..n {
                             d_current_leak[k] += di_next[k] * i_prev[k];
                             d_voltage_leak[k] += dv_next[k] * v_prev[k] * (1.0 - s_prev[k]);
@@ -388,7 +451,7 @@ pub fn relu_rnn_forward(dims: Dims, input: &[f32], input_weight: &[f32], recurre
     let (chunk, input_chunk) = (BATCH_CHUNK * dims.steps * n, BATCH_CHUNK * dims.steps * m);
     let w_by_input = transpose(input_weight, n, m);
     let r_by_source = transpose(recurrent, n, n);
-    let mut hidden = vec![0.0_f32; dims.len()];
+    let mut hidden = zeroed(dims.len());
     hidden.par_chunks_mut(chunk).zip(input.par_chunks(input_chunk)).for_each(|(hidden, input)| {
         let sequences = input.len() / (dims.steps * m);
         gemm(sequences * dims.steps, m, n, input, &w_by_input, false, false, hidden);
@@ -434,7 +497,7 @@ pub fn relu_rnn_backward(
 ) -> RnnGrads {
     let (n, m) = (dims.neurons, dims.inputs);
     let (chunk, input_chunk) = (BATCH_CHUNK * dims.steps * n, BATCH_CHUNK * dims.steps * m);
-    let mut grad_input = vec![0.0_f32; dims.input_len()];
+    let mut grad_input = zeroed(dims.input_len());
     let partials: Vec<[Vec<f32>; 2]> = grad_input
         .par_chunks_mut(input_chunk)
         .zip(input.par_chunks(input_chunk))
