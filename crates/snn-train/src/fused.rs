@@ -18,7 +18,12 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, DispatchDevice, DispatchKindConversion, Flex, TensorMetadata};
 use burn::tensor::{DispatchTensor, GradientCheckpointingStrategy, Tensor, TensorData};
 
-use crate::kernel::{self, Dims, InputKind, LifParams, LifTrace};
+use std::any::Any;
+use std::borrow::Cow;
+
+use burn::backend::flex::FlexTensor;
+
+use crate::kernel::{self, Dims, InputKind, LifParams, TraceView};
 use crate::simd;
 
 /// A backend primitive as a host vector (row-major).
@@ -26,6 +31,18 @@ fn to_host<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
     let data: TensorData =
         burn::tensor::read_sync(B::float_into_data(tensor)).expect("reading a CPU tensor cannot fail");
     data.try_into_vec::<f32>().expect("the networks are f32")
+}
+
+/// A primitive's values on the host (row-major): borrowed from the buffer of a contiguous
+/// Flex tensor, else copied out. A layer's input is shared with the graph, and reading a
+/// shared tensor out through `into_data` copies it three times over (tens of MB each, on
+/// the calling thread).
+fn host_values<B: Backend>(tensor: &FloatTensor<B>) -> Cow<'_, [f32]> {
+    let flex = (tensor as &dyn Any).downcast_ref::<FlexTensor>();
+    match flex.and_then(|flex| flex.as_slice::<f32>()) {
+        Some(values) => Cow::Borrowed(values),
+        None => Cow::Owned(to_host::<B>(tensor.clone())),
+    }
 }
 
 fn from_host<B: Backend, const D: usize>(values: Vec<f32>, shape: [usize; D], device: &B::Device) -> FloatTensor<B> {
@@ -56,11 +73,10 @@ macro_rules! register {
     };
 }
 
-/// The inputs of a LIF layer's time loop, on the host.
+/// The parameters of a LIF layer's time loop, on the host (its input stays in its tensor).
 #[derive(Debug, Clone)]
 struct LifHost {
     dims: Dims,
-    input: Vec<f32>,
     input_weight: Vec<f32>,
     input_kind: InputKind,
     current_leak: Vec<f32>,
@@ -84,11 +100,15 @@ impl LifHost {
     }
 }
 
-/// Saved for the backward pass.
+/// Saved for the backward pass: the parameters, the layer's input and output (spikes)
+/// tensors, and the trace's voltages and currents.
 #[derive(Debug, Clone)]
-struct LifState {
+struct LifState<B: Backend> {
     host: LifHost,
-    trace: LifTrace,
+    input: FloatTensor<B>,
+    spikes: FloatTensor<B>,
+    voltage: Vec<f32>,
+    current: Vec<f32>,
 }
 
 #[derive(Debug)]
@@ -97,16 +117,18 @@ struct LifBackward;
 /// Parents in order: input, input weight, current leak, voltage leak, threshold, then
 /// (recurrent layers) the recurrent weights.
 impl<B: Backend, const N: usize> Backward<B, N> for LifBackward {
-    type State = LifState;
+    type State = LifState<B>;
 
     fn backward(self, ops: Ops<Self::State, N>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
-        let LifState { host, trace } = ops.state;
+        let LifState { host, input, spikes, voltage, current } = ops.state;
         let grad_spikes = grads.consume::<B>(&ops.node);
         let device = grad_spikes.device();
         let dims = host.dims;
         let input_gradient = ops.parents[0].is_some();
-        let g =
-            kernel::lif_backward(dims, &host.input, &to_host::<B>(grad_spikes), &host.params(), &trace, input_gradient);
+        let (input, spikes, grad_spikes) =
+            (host_values::<B>(&input), host_values::<B>(&spikes), host_values::<B>(&grad_spikes));
+        let trace = TraceView { spikes: &spikes, voltage: &voltage, current: &current };
+        let g = kernel::lif_backward(dims, &input, &grad_spikes, &host.params(), trace, input_gradient);
         let (n, m) = (dims.neurons, dims.inputs);
         register!(B, ops, grads, &device, 0, g.input, &[dims.batch, dims.steps, m]);
         register!(B, ops, grads, &device, 1, g.input_weight, &[n, m]);
@@ -129,11 +151,14 @@ struct LifInputs<T> {
     recurrent: Option<T>,
 }
 
-/// Host copies of the LIF op's inputs.
-fn lif_host<B: Backend>(inputs: LifInputs<FloatTensor<B>>, input_kind: InputKind, surrogate_slope: f32) -> LifHost {
-    LifHost {
+/// Host copies of the LIF op's parameters; its input tensor back.
+fn lif_host<B: Backend>(
+    inputs: LifInputs<FloatTensor<B>>,
+    input_kind: InputKind,
+    surrogate_slope: f32,
+) -> (LifHost, FloatTensor<B>) {
+    let host = LifHost {
         dims: dims_of(&inputs.input, &inputs.input_weight),
-        input: to_host::<B>(inputs.input),
         input_weight: to_host::<B>(inputs.input_weight),
         input_kind,
         current_leak: to_host::<B>(inputs.current_leak),
@@ -141,7 +166,8 @@ fn lif_host<B: Backend>(inputs: LifInputs<FloatTensor<B>>, input_kind: InputKind
         threshold: to_host::<B>(inputs.threshold),
         recurrent: inputs.recurrent.map(to_host::<B>),
         surrogate_slope,
-    }
+    };
+    (host, inputs.input)
 }
 
 fn lif_autodiff<B: Backend, C: CheckpointStrategy>(
@@ -160,11 +186,11 @@ fn lif_autodiff<B: Backend, C: CheckpointStrategy>(
     };
     let device = input.device();
     let inner = LifInputs { input, input_weight, current_leak, voltage_leak, threshold, recurrent };
-    let host = lif_host::<B>(inner, input_kind, surrogate_slope);
+    let (host, input) = lif_host::<B>(inner, input_kind, surrogate_slope);
     let dims = host.dims;
-    let trace = kernel::lif_forward(dims, &host.input, &host.params());
-    let spikes = from_host::<B, 3>(kernel::copied(&trace.spikes), [dims.batch, dims.steps, dims.neurons], &device);
-    let state = LifState { host, trace };
+    let trace = kernel::lif_forward(dims, &host_values::<B>(&input), &host.params());
+    let spikes = from_host::<B, 3>(trace.spikes, [dims.batch, dims.steps, dims.neurons], &device);
+    let state = LifState { host, input, spikes: spikes.clone(), voltage: trace.voltage, current: trace.current };
     let nodes = [input_node, weight_node, current_node, voltage_node, threshold_node];
     match recurrent_node {
         Some(recurrent_node) => {
@@ -187,32 +213,40 @@ fn lif_plain<B: Backend>(
     surrogate_slope: f32,
 ) -> FloatTensor<B> {
     let device = inputs.input.device();
-    let host = lif_host::<B>(inputs, input_kind, surrogate_slope);
+    let (host, input) = lif_host::<B>(inputs, input_kind, surrogate_slope);
     let dims = host.dims;
-    let trace = kernel::lif_forward(dims, &host.input, &host.params());
+    let trace = kernel::lif_forward(dims, &host_values::<B>(&input), &host.params());
     from_host::<B, 3>(trace.spikes, [dims.batch, dims.steps, dims.neurons], &device)
 }
 
+/// Saved for the backward pass: the layer's input, weights and output tensors.
 #[derive(Debug, Clone)]
-struct RnnState {
+struct RnnState<B: Backend> {
     dims: Dims,
-    input: Vec<f32>,
-    input_weight: Vec<f32>,
-    recurrent: Vec<f32>,
-    hidden: Vec<f32>,
+    input: FloatTensor<B>,
+    input_weight: FloatTensor<B>,
+    recurrent: FloatTensor<B>,
+    hidden: FloatTensor<B>,
 }
 
 #[derive(Debug)]
 struct RnnBackward;
 
 impl<B: Backend> Backward<B, 3> for RnnBackward {
-    type State = RnnState;
+    type State = RnnState<B>;
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let RnnState { dims, input, input_weight, recurrent, hidden } = ops.state;
         let grad_hidden = grads.consume::<B>(&ops.node);
         let device = grad_hidden.device();
-        let g = kernel::relu_rnn_backward(dims, &input, &to_host::<B>(grad_hidden), &input_weight, &recurrent, &hidden);
+        let g = kernel::relu_rnn_backward(
+            dims,
+            &host_values::<B>(&input),
+            &host_values::<B>(&grad_hidden),
+            &host_values::<B>(&input_weight),
+            &host_values::<B>(&recurrent),
+            &host_values::<B>(&hidden),
+        );
         let (n, m) = (dims.neurons, dims.inputs);
         register!(B, ops, grads, &device, 0, g.input, &[dims.batch, dims.steps, m]);
         register!(B, ops, grads, &device, 1, g.input_weight, &[n, m]);
@@ -228,27 +262,29 @@ fn rnn_autodiff<B: Backend, C: CheckpointStrategy>(
     let (input, input_node) = input.into_parts();
     let (input_weight, weight_node) = input_weight.into_parts();
     let (recurrent, recurrent_node) = recurrent.into_parts();
-    let device = input.device();
+    let output = rnn_plain::<B>(&input, &input_weight, &recurrent);
     let dims = dims_of(&input, &input_weight);
-    let (input, input_weight, recurrent) = (to_host::<B>(input), to_host::<B>(input_weight), to_host::<B>(recurrent));
-    let hidden = kernel::relu_rnn_forward(dims, &input, &input_weight, &recurrent);
-    let output = from_host::<B, 3>(kernel::copied(&hidden), [dims.batch, dims.steps, dims.neurons], &device);
     match RnnBackward.prepare::<C>([input_node, weight_node, recurrent_node]).compute_bound().stateful() {
-        OpsKind::Tracked(prep) => prep.finish(RnnState { dims, input, input_weight, recurrent, hidden }, output),
+        OpsKind::Tracked(prep) => {
+            prep.finish(RnnState { dims, input, input_weight, recurrent, hidden: output.clone() }, output)
+        }
         OpsKind::UnTracked(prep) => prep.finish(output),
     }
 }
 
 fn rnn_plain<B: Backend>(
-    input: FloatTensor<B>,
-    input_weight: FloatTensor<B>,
-    recurrent: FloatTensor<B>,
+    input: &FloatTensor<B>,
+    input_weight: &FloatTensor<B>,
+    recurrent: &FloatTensor<B>,
 ) -> FloatTensor<B> {
-    let device = input.device();
-    let dims = dims_of(&input, &input_weight);
-    let hidden =
-        kernel::relu_rnn_forward(dims, &to_host::<B>(input), &to_host::<B>(input_weight), &to_host::<B>(recurrent));
-    from_host::<B, 3>(hidden, [dims.batch, dims.steps, dims.neurons], &device)
+    let dims = dims_of(input, input_weight);
+    let hidden = kernel::relu_rnn_forward(
+        dims,
+        &host_values::<B>(input),
+        &host_values::<B>(input_weight),
+        &host_values::<B>(recurrent),
+    );
+    from_host::<B, 3>(hidden, [dims.batch, dims.steps, dims.neurons], &input.device())
 }
 
 /// Calls `plain` on a device without autodiff and `tracked` (with the device's checkpoint
@@ -346,7 +382,7 @@ pub fn relu_rnn_layer(input: Tensor<3>, input_weight: Tensor<2>, recurrent: Tens
             {
                 let p = |t: Tensor<2>| t.try_into_primitive::<B>().expect("one device");
                 let input = input.try_into_primitive::<B>().expect("one device");
-                Tensor::from_primitive::<B>(rnn_plain::<B>(input, p(input_weight), p(recurrent)))
+                Tensor::from_primitive::<B>(rnn_plain::<B>(&input, &p(input_weight), &p(recurrent)))
             },
             tracked
         )
@@ -373,17 +409,17 @@ impl<B: Backend> Backward<B, 2> for LinearBackward {
         let device = grad_output.device();
         let dims = dims_of(&input, &weight);
         let (rows, m, n) = (dims.batch * dims.steps, dims.inputs, dims.neurons);
-        let grad_output = to_host::<B>(grad_output);
+        let grad_output = host_values::<B>(&grad_output);
         if ops.parents[0].is_some() {
             // dL/dx = δ·W
             let mut grad_input = kernel::zeroed(rows * m);
-            simd::gemm(rows, n, m, &grad_output, &to_host::<B>(weight), false, false, &mut grad_input);
+            simd::gemm(rows, n, m, &grad_output, &host_values::<B>(&weight), false, false, &mut grad_input);
             register!(B, ops, grads, &device, 0, grad_input, &[dims.batch, dims.steps, m]);
         }
         if ops.parents[1].is_some() {
             // dL/dW = δᵀ·x, summed over rows in order
             let mut grad_weight = vec![0.0; n * m];
-            simd::gemm_sum_outer(rows, n, m, &grad_output, &to_host::<B>(input), &mut grad_weight);
+            simd::gemm_sum_outer(rows, n, m, &grad_output, &host_values::<B>(&input), &mut grad_weight);
             register!(B, ops, grads, &device, 1, grad_weight, &[n, m]);
         }
     }
@@ -392,11 +428,11 @@ impl<B: Backend> Backward<B, 2> for LinearBackward {
 /// `x·Wᵀ` for every row of `input`, on the host. A narrow output (the readout's few
 /// channels) is computed transposed, `W·xᵀ`, so that the product vectorises across rows;
 /// each output's sum is the same either way.
-fn linear_forward<B: Backend>(input: FloatTensor<B>, weight: FloatTensor<B>) -> FloatTensor<B> {
+fn linear_forward<B: Backend>(input: &FloatTensor<B>, weight: &FloatTensor<B>) -> FloatTensor<B> {
     let device = input.device();
-    let dims = dims_of(&input, &weight);
+    let dims = dims_of(input, weight);
     let (rows, m, n) = (dims.batch * dims.steps, dims.inputs, dims.neurons);
-    let (input, weight) = (to_host::<B>(input), to_host::<B>(weight));
+    let (input, weight) = (host_values::<B>(input), host_values::<B>(weight));
     let output = if n >= 16 {
         let mut output = kernel::zeroed(rows * n);
         simd::gemm(rows, m, n, &input, &weight, true, false, &mut output);
@@ -415,7 +451,7 @@ fn linear_autodiff<B: Backend, C: CheckpointStrategy>(
 ) -> FloatTensor<Autodiff<B, C>> {
     let (input, input_node) = input.into_parts();
     let (weight, weight_node) = weight.into_parts();
-    let output = linear_forward::<B>(input.clone(), weight.clone());
+    let output = linear_forward::<B>(&input, &weight);
     match LinearBackward.prepare::<C>([input_node, weight_node]).compute_bound().stateful() {
         OpsKind::Tracked(prep) => prep.finish((input, weight), output),
         OpsKind::UnTracked(prep) => prep.finish(output),
@@ -446,7 +482,7 @@ pub fn linear(input: Tensor<3>, weight: Tensor<2>) -> Tensor<3> {
             {
                 let input = input.try_into_primitive::<B>().expect("one device");
                 let weight = weight.try_into_primitive::<B>().expect("one device");
-                Tensor::from_primitive::<B>(linear_forward::<B>(input, weight))
+                Tensor::from_primitive::<B>(linear_forward::<B>(&input, &weight))
             },
             tracked
         )

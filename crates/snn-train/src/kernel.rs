@@ -66,13 +66,6 @@ pub fn zeroed(len: usize) -> Vec<f32> {
     buffer
 }
 
-/// A copy of `values`, made by the worker threads (as [`zeroed`]).
-pub fn copied(values: &[f32]) -> Vec<f32> {
-    let mut buffer = Vec::with_capacity(values.len());
-    buffer.par_extend(values.par_iter().copied());
-    buffer
-}
-
 /// `[rows, cols]` → `[cols, rows]`.
 pub fn transpose(matrix: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut out = vec![0.0; rows * cols];
@@ -221,6 +214,21 @@ pub struct LifTrace {
     pub current: Vec<f32>,
 }
 
+impl LifTrace {
+    pub fn view(&self) -> TraceView<'_> {
+        TraceView { spikes: &self.spikes, voltage: &self.voltage, current: &self.current }
+    }
+}
+
+/// A trace as the backward pass reads it, wherever its buffers live (the spikes, say, in
+/// the layer's output tensor).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceView<'a> {
+    pub spikes: &'a [f32],
+    pub voltage: &'a [f32],
+    pub current: &'a [f32],
+}
+
 /// Gradients of a LIF layer's inputs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LifGrads {
@@ -309,7 +317,7 @@ pub fn lif_backward(
     input: &[f32],
     grad_spikes: &[f32],
     params: &LifParams,
-    trace: &LifTrace,
+    trace: TraceView<'_>,
     input_gradient: bool,
 ) -> LifGrads {
     assert_eq!(grad_spikes.len(), dims.len(), "gradient shape");
@@ -651,8 +659,8 @@ mod tests {
         close(&sparse.current, &dense.current, "current");
         let g: Vec<f32> = (0..dims.len()).map(|k| (k as f32).cos()).collect();
         let (a, b) = (
-            lif_backward(dims, &input, &g, &params(InputKind::Dense), &dense, true),
-            lif_backward(dims, &input, &g, &params(InputKind::Spikes), &sparse, true),
+            lif_backward(dims, &input, &g, &params(InputKind::Dense), dense.view(), true),
+            lif_backward(dims, &input, &g, &params(InputKind::Spikes), sparse.view(), true),
         );
         assert!(b.input_weight.iter().filter(|v| **v != 0.0).count() > b.input_weight.len() / 2);
         close(&b.input_weight, &a.input_weight, "input weight gradient");

@@ -20,6 +20,7 @@
 //! `avx2`, `avx512`) forces; both variables are read once per process (tests force each
 //! level in a subprocess).
 
+use rayon::prelude::*;
 use std::sync::OnceLock;
 
 /// An instruction set the kernels are compiled for.
@@ -105,7 +106,8 @@ macro_rules! clones {
 pub(crate) use clones;
 
 /// The operands of a product `C[i, j] (+)= Σ_p A(i, p)·B(p, j)`: `A(i, p)` at
-/// `a[i·a_row + p·a_col]`, `B(p, j)` at `b[p·b_row + j·b_col]`, `C` row-major `[m, n]`.
+/// `a[i·a_row + p·a_col]`, `B(p, j)` at `b[p·b_row + j·b_col]`, `C(i, j)` at
+/// `c[i·c_row + j]`.
 #[derive(Clone, Copy)]
 struct Operands {
     m: usize,
@@ -118,6 +120,61 @@ struct Operands {
     b_row: usize,
     b_col: usize,
     c: *mut f32,
+    c_row: usize,
+}
+
+// SAFETY: the pointers address the caller's buffers, which outlive the product; the blocks
+// that run in parallel write disjoint parts of `C` and only read `A` and `B`.
+unsafe impl Send for Operands {}
+unsafe impl Sync for Operands {}
+
+/// Multiply-adds above which a product is split among the worker threads, in blocks of
+/// rows or columns of `C` (each output's chain is the same in any block, so the bits are
+/// too), when it runs on the calling thread (the readout's); the kernels' own products run
+/// whole on their workers.
+const PARALLEL_MIN_WORK: usize = 1 << 22;
+
+impl Operands {
+    /// Rows `rows` of `C`.
+    fn rows(self, rows: std::ops::Range<usize>) -> Operands {
+        // SAFETY (pointer arithmetic): the rows lie inside the product.
+        unsafe {
+            Operands {
+                m: rows.len(),
+                a: self.a.add(rows.start * self.a_row),
+                c: self.c.add(rows.start * self.c_row),
+                ..self
+            }
+        }
+    }
+
+    /// Columns `columns` of `C`.
+    fn columns(self, columns: std::ops::Range<usize>) -> Operands {
+        // SAFETY (pointer arithmetic): the columns lie inside the product.
+        unsafe {
+            Operands {
+                n: columns.len(),
+                b: self.b.add(columns.start * self.b_col),
+                c: self.c.add(columns.start),
+                ..self
+            }
+        }
+    }
+
+    /// The blocks to run in parallel: the longer side of `C` cut into one block per
+    /// worker thread (a small product is one block).
+    fn blocks(self) -> Vec<Operands> {
+        let threads = rayon::current_num_threads();
+        // Inside a worker the other threads are busy with the kernel's other chunks.
+        let outside_pool = rayon::current_thread_index().is_none();
+        if threads < 2 || !outside_pool || self.m * self.n * self.depth < PARALLEL_MIN_WORK {
+            return vec![self];
+        }
+        let side = self.m.max(self.n);
+        let block = side.div_ceil(threads);
+        let cut = |part| if self.m >= self.n { self.rows(part) } else { self.columns(part) };
+        (0..side).step_by(block).map(|start| cut(start..(start + block).min(side))).collect()
+    }
 }
 
 /// Depth per pass: the `A` and `B` rows of a pass stay in L2. Outputs are stored and
@@ -150,7 +207,7 @@ unsafe fn tile<const R: usize, const NR: usize, const FUSED: bool>(
     unsafe {
         if !fresh {
             for (r, row) in acc.iter_mut().enumerate() {
-                row.copy_from_slice(std::slice::from_raw_parts(o.c.add((i + r) * o.n + j), NR));
+                row.copy_from_slice(std::slice::from_raw_parts(o.c.add((i + r) * o.c_row + j), NR));
             }
         }
         for p in p0..p1 {
@@ -163,7 +220,7 @@ unsafe fn tile<const R: usize, const NR: usize, const FUSED: bool>(
             }
         }
         for (r, row) in acc.iter().enumerate() {
-            std::slice::from_raw_parts_mut(o.c.add((i + r) * o.n + j), NR).copy_from_slice(row);
+            std::slice::from_raw_parts_mut(o.c.add((i + r) * o.c_row + j), NR).copy_from_slice(row);
         }
     }
 }
@@ -268,7 +325,8 @@ pub fn products() -> Products {
     })
 }
 
-/// Runs the product; an empty depth with `fresh` zeroes `C`.
+/// Runs the product, a large one in parallel blocks; an empty depth with `fresh` zeroes `C`
+/// (contiguous, `c_row = n`).
 fn run(products: Products, o: Operands, fresh: bool) {
     if o.m == 0 || o.n == 0 {
         return;
@@ -280,6 +338,14 @@ fn run(products: Products, o: Operands, fresh: bool) {
         }
         return;
     }
+    match o.blocks().as_slice() {
+        [whole] => run_block(products, *whole, fresh),
+        blocks => blocks.par_iter().for_each(|block| run_block(products, *block, fresh)),
+    }
+}
+
+/// Runs one block of a product (a non-empty depth).
+fn run_block(products: Products, o: Operands, fresh: bool) {
     let (level, fused) = match products {
         Products::Deterministic(level) => (level, true),
         Products::Unfused(level) => (level, false),
@@ -301,7 +367,7 @@ fn run(products: Products, o: Operands, fresh: bool) {
                     stride(o.b_col),
                     if fresh { 0.0 } else { 1.0 },
                     o.c,
-                    stride(o.n),
+                    stride(o.c_row),
                     1,
                 );
             }
@@ -340,8 +406,19 @@ pub fn gemm_at(
 ) {
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n, "gemm operand sizes");
     let (b_row, b_col) = if b_transposed { (1, k) } else { (n, 1) };
-    let o =
-        Operands { m, n, depth: k, a: a.as_ptr(), a_row: k, a_col: 1, b: b.as_ptr(), b_row, b_col, c: c.as_mut_ptr() };
+    let o = Operands {
+        m,
+        n,
+        depth: k,
+        a: a.as_ptr(),
+        a_row: k,
+        a_col: 1,
+        b: b.as_ptr(),
+        b_row,
+        b_col,
+        c: c.as_mut_ptr(),
+        c_row: n,
+    };
     run(products, o, !accumulate);
 }
 
@@ -373,6 +450,7 @@ pub fn gemm_sum_outer_at(products: Products, rows: usize, m: usize, n: usize, a:
         b_row: n,
         b_col: 1,
         c: c.as_mut_ptr(),
+        c_row: n,
     };
     run(products, o, false);
 }
@@ -409,8 +487,19 @@ mod tests {
 
     #[test]
     fn every_level_computes_the_plain_fma_chain_bit_for_bit() {
-        // Sizes with every tile width and row tail; a depth over DEPTH_BLOCK.
-        for (m, k, n) in [(1, 1, 1), (7, 5, 3), (16, 150, 150), (9, 300, 61), (3, 600, 150), (33, 6, 47), (5, 0, 4)] {
+        // Sizes with every tile width and row tail; a depth over DEPTH_BLOCK; two products
+        // large enough to run in parallel blocks, of rows and of columns.
+        for (m, k, n) in [
+            (1, 1, 1),
+            (7, 5, 3),
+            (16, 150, 150),
+            (9, 300, 61),
+            (3, 600, 150),
+            (33, 6, 47),
+            (5, 0, 4),
+            (201, 150, 149),
+            (3, 1500, 1001),
+        ] {
             let (a, b, c0) = (values(m * k, 1), values(k * n, 2), values(m * n, 3));
             let b_by_column: Vec<f32> = (0..n * k).map(|x| b[(x % k) * n + x / k]).collect();
             let mut fresh = vec![0.0; m * n];
@@ -464,6 +553,40 @@ mod tests {
                 assert_eq!(bits(&c), bits(&plain), "{level:?} {m}×{k}×{n} accumulating");
             }
         }
+    }
+
+    #[test]
+    fn a_large_product_is_cut_into_one_block_per_thread_covering_c() {
+        let (a, b, mut c) = (vec![0.0_f32; 3 * 1500], vec![0.0_f32; 1500 * 1001], vec![0.0_f32; 3 * 1001]);
+        let whole = Operands {
+            m: 3,
+            n: 1001,
+            depth: 1500,
+            a: a.as_ptr(),
+            a_row: 1500,
+            a_col: 1,
+            b: b.as_ptr(),
+            b_row: 1001,
+            b_col: 1,
+            c: c.as_mut_ptr(),
+            c_row: 1001,
+        };
+        let threads = rayon::current_num_threads();
+        let blocks = whole.blocks();
+        assert_eq!(blocks.len(), threads.clamp(1, 1001), "one block per thread, when there are several");
+        // Columns, in order, end to end, each block's C starting at its first column.
+        let mut next = 0;
+        for block in &blocks {
+            assert_eq!((block.m, block.c_row, block.depth), (3, 1001, 1500));
+            assert_eq!(block.c, whole.c.wrapping_add(next));
+            assert_eq!(block.b, whole.b.wrapping_add(next));
+            next += block.n;
+        }
+        assert_eq!(next, 1001);
+        // Inside a worker of the pool the product stays whole.
+        rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap().install(|| assert_eq!(whole.blocks().len(), 1));
+        // A small product too.
+        assert_eq!(Operands { depth: 10, ..whole }.blocks().len(), 1);
     }
 
     fn bits(values: &[f32]) -> Vec<u32> {
