@@ -1,8 +1,9 @@
 //! The fused layers as Burn autodiff operations.
 //!
-//! Each op copies its inputs to host buffers, runs [`crate::kernel`] (projection and time
-//! loop), and returns the layer's output as one tensor; its backward runs the kernel's BPTT
-//! and registers a gradient for every tracked input. On a device without autodiff only the
+//! Each op reads its inputs on the host (a Flex tensor's buffer in place, another backend's
+//! copied out), runs [`crate::kernel`] (projection and time loop), and returns the layer's
+//! output as one tensor; its backward runs the kernel's BPTT and registers a gradient for
+//! every tracked input. On a device without autodiff only the
 //! forward runs. [`linear`] does the same for the time-distributed linear layers (the
 //! readout), so that every product of a training step goes through [`crate::simd::gemm`].
 //! The ops work on any device whose inner backend is Flex or NdArray (the CPU
@@ -18,8 +19,7 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, DispatchDevice, DispatchKindConversion, Flex, TensorMetadata};
 use burn::tensor::{DispatchTensor, GradientCheckpointingStrategy, Tensor, TensorData};
 
-use std::any::Any;
-use std::borrow::Cow;
+use std::any::{Any, TypeId};
 
 use burn::backend::flex::FlexTensor;
 
@@ -33,15 +33,45 @@ fn to_host<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
     data.try_into_vec::<f32>().expect("the networks are f32")
 }
 
-/// A primitive's values on the host (row-major): borrowed from the buffer of a contiguous
-/// Flex tensor, else copied out. A layer's input is shared with the graph, and reading a
-/// shared tensor out through `into_data` copies it three times over (tens of MB each, on
-/// the calling thread).
-fn host_values<B: Backend>(tensor: &FloatTensor<B>) -> Cow<'_, [f32]> {
-    let flex = (tensor as &dyn Any).downcast_ref::<FlexTensor>();
-    match flex.and_then(|flex| flex.as_slice::<f32>()) {
-        Some(values) => Cow::Borrowed(values),
-        None => Cow::Owned(to_host::<B>(tensor.clone())),
+/// A tensor's values on the host (row-major): a contiguous Flex tensor itself, whose buffer
+/// is read in place whether or not the graph shares it, else a host copy. Reading a shared
+/// Flex tensor out through `into_data` copies it three times over, tens of MB each, on the
+/// calling thread; a shared NdArray tensor is slower still to read out, so it is read once,
+/// while it is not yet shared.
+#[derive(Debug, Clone)]
+enum HostValues<B: Backend> {
+    InPlace(FloatTensor<B>),
+    Copied(Vec<f32>),
+}
+
+impl<B: Backend> HostValues<B> {
+    /// Takes the tensor: kept when it can be read in place, else read out.
+    fn new(tensor: FloatTensor<B>) -> Self {
+        match Self::in_place(&tensor) {
+            Some(_) => HostValues::InPlace(tensor),
+            None => HostValues::Copied(to_host::<B>(tensor)),
+        }
+    }
+
+    fn in_place(tensor: &FloatTensor<B>) -> Option<&[f32]> {
+        (tensor as &dyn Any).downcast_ref::<FlexTensor>()?.as_slice::<f32>()
+    }
+
+    fn values(&self) -> &[f32] {
+        match self {
+            HostValues::InPlace(tensor) => Self::in_place(tensor).expect("checked when made"),
+            HostValues::Copied(values) => values,
+        }
+    }
+
+    /// An op's output tensor made of `values`, and its values for the backward pass.
+    fn output<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &B::Device) -> (FloatTensor<B>, Self) {
+        if TypeId::of::<FloatTensor<B>>() == TypeId::of::<FlexTensor>() {
+            let tensor = from_host::<B, D>(values, shape, device);
+            (tensor.clone(), HostValues::InPlace(tensor))
+        } else {
+            (from_host::<B, D>(values.clone(), shape, device), HostValues::Copied(values))
+        }
     }
 }
 
@@ -105,8 +135,8 @@ impl LifHost {
 #[derive(Debug, Clone)]
 struct LifState<B: Backend> {
     host: LifHost,
-    input: FloatTensor<B>,
-    spikes: FloatTensor<B>,
+    input: HostValues<B>,
+    spikes: HostValues<B>,
     voltage: Vec<f32>,
     current: Vec<f32>,
 }
@@ -125,10 +155,9 @@ impl<B: Backend, const N: usize> Backward<B, N> for LifBackward {
         let device = grad_spikes.device();
         let dims = host.dims;
         let input_gradient = ops.parents[0].is_some();
-        let (input, spikes, grad_spikes) =
-            (host_values::<B>(&input), host_values::<B>(&spikes), host_values::<B>(&grad_spikes));
-        let trace = TraceView { spikes: &spikes, voltage: &voltage, current: &current };
-        let g = kernel::lif_backward(dims, &input, &grad_spikes, &host.params(), trace, input_gradient);
+        let grad_spikes = HostValues::<B>::new(grad_spikes);
+        let trace = TraceView { spikes: spikes.values(), voltage: &voltage, current: &current };
+        let g = kernel::lif_backward(dims, input.values(), grad_spikes.values(), &host.params(), trace, input_gradient);
         let (n, m) = (dims.neurons, dims.inputs);
         register!(B, ops, grads, &device, 0, g.input, &[dims.batch, dims.steps, m]);
         register!(B, ops, grads, &device, 1, g.input_weight, &[n, m]);
@@ -151,12 +180,12 @@ struct LifInputs<T> {
     recurrent: Option<T>,
 }
 
-/// Host copies of the LIF op's parameters; its input tensor back.
+/// Host copies of the LIF op's parameters, and its input's values.
 fn lif_host<B: Backend>(
     inputs: LifInputs<FloatTensor<B>>,
     input_kind: InputKind,
     surrogate_slope: f32,
-) -> (LifHost, FloatTensor<B>) {
+) -> (LifHost, HostValues<B>) {
     let host = LifHost {
         dims: dims_of(&inputs.input, &inputs.input_weight),
         input_weight: to_host::<B>(inputs.input_weight),
@@ -167,7 +196,7 @@ fn lif_host<B: Backend>(
         recurrent: inputs.recurrent.map(to_host::<B>),
         surrogate_slope,
     };
-    (host, inputs.input)
+    (host, HostValues::new(inputs.input))
 }
 
 fn lif_autodiff<B: Backend, C: CheckpointStrategy>(
@@ -188,9 +217,9 @@ fn lif_autodiff<B: Backend, C: CheckpointStrategy>(
     let inner = LifInputs { input, input_weight, current_leak, voltage_leak, threshold, recurrent };
     let (host, input) = lif_host::<B>(inner, input_kind, surrogate_slope);
     let dims = host.dims;
-    let trace = kernel::lif_forward(dims, &host_values::<B>(&input), &host.params());
-    let spikes = from_host::<B, 3>(trace.spikes, [dims.batch, dims.steps, dims.neurons], &device);
-    let state = LifState { host, input, spikes: spikes.clone(), voltage: trace.voltage, current: trace.current };
+    let trace = kernel::lif_forward(dims, input.values(), &host.params());
+    let (spikes, spike_values) = HostValues::output(trace.spikes, [dims.batch, dims.steps, dims.neurons], &device);
+    let state = LifState { host, input, spikes: spike_values, voltage: trace.voltage, current: trace.current };
     let nodes = [input_node, weight_node, current_node, voltage_node, threshold_node];
     match recurrent_node {
         Some(recurrent_node) => {
@@ -215,18 +244,18 @@ fn lif_plain<B: Backend>(
     let device = inputs.input.device();
     let (host, input) = lif_host::<B>(inputs, input_kind, surrogate_slope);
     let dims = host.dims;
-    let trace = kernel::lif_forward(dims, &host_values::<B>(&input), &host.params());
+    let trace = kernel::lif_forward(dims, input.values(), &host.params());
     from_host::<B, 3>(trace.spikes, [dims.batch, dims.steps, dims.neurons], &device)
 }
 
-/// Saved for the backward pass: the layer's input, weights and output tensors.
+/// Saved for the backward pass: the layer's input, weights and output.
 #[derive(Debug, Clone)]
 struct RnnState<B: Backend> {
     dims: Dims,
-    input: FloatTensor<B>,
-    input_weight: FloatTensor<B>,
-    recurrent: FloatTensor<B>,
-    hidden: FloatTensor<B>,
+    input: HostValues<B>,
+    input_weight: HostValues<B>,
+    recurrent: HostValues<B>,
+    hidden: HostValues<B>,
 }
 
 #[derive(Debug)]
@@ -239,13 +268,14 @@ impl<B: Backend> Backward<B, 3> for RnnBackward {
         let RnnState { dims, input, input_weight, recurrent, hidden } = ops.state;
         let grad_hidden = grads.consume::<B>(&ops.node);
         let device = grad_hidden.device();
+        let grad_hidden = HostValues::<B>::new(grad_hidden);
         let g = kernel::relu_rnn_backward(
             dims,
-            &host_values::<B>(&input),
-            &host_values::<B>(&grad_hidden),
-            &host_values::<B>(&input_weight),
-            &host_values::<B>(&recurrent),
-            &host_values::<B>(&hidden),
+            input.values(),
+            grad_hidden.values(),
+            input_weight.values(),
+            recurrent.values(),
+            hidden.values(),
         );
         let (n, m) = (dims.neurons, dims.inputs);
         register!(B, ops, grads, &device, 0, g.input, &[dims.batch, dims.steps, m]);
@@ -262,29 +292,27 @@ fn rnn_autodiff<B: Backend, C: CheckpointStrategy>(
     let (input, input_node) = input.into_parts();
     let (input_weight, weight_node) = input_weight.into_parts();
     let (recurrent, recurrent_node) = recurrent.into_parts();
-    let output = rnn_plain::<B>(&input, &input_weight, &recurrent);
-    let dims = dims_of(&input, &input_weight);
+    let (device, dims) = (input.device(), dims_of(&input, &input_weight));
+    let (input, input_weight, recurrent) =
+        (HostValues::new(input), HostValues::new(input_weight), HostValues::new(recurrent));
+    let hidden = kernel::relu_rnn_forward(dims, input.values(), input_weight.values(), recurrent.values());
+    let (output, hidden) = HostValues::output(hidden, [dims.batch, dims.steps, dims.neurons], &device);
     match RnnBackward.prepare::<C>([input_node, weight_node, recurrent_node]).compute_bound().stateful() {
-        OpsKind::Tracked(prep) => {
-            prep.finish(RnnState { dims, input, input_weight, recurrent, hidden: output.clone() }, output)
-        }
+        OpsKind::Tracked(prep) => prep.finish(RnnState { dims, input, input_weight, recurrent, hidden }, output),
         OpsKind::UnTracked(prep) => prep.finish(output),
     }
 }
 
 fn rnn_plain<B: Backend>(
-    input: &FloatTensor<B>,
-    input_weight: &FloatTensor<B>,
-    recurrent: &FloatTensor<B>,
+    input: FloatTensor<B>,
+    input_weight: FloatTensor<B>,
+    recurrent: FloatTensor<B>,
 ) -> FloatTensor<B> {
-    let dims = dims_of(input, input_weight);
-    let hidden = kernel::relu_rnn_forward(
-        dims,
-        &host_values::<B>(input),
-        &host_values::<B>(input_weight),
-        &host_values::<B>(recurrent),
-    );
-    from_host::<B, 3>(hidden, [dims.batch, dims.steps, dims.neurons], &input.device())
+    let (device, dims) = (input.device(), dims_of(&input, &input_weight));
+    let (input, input_weight, recurrent) =
+        (HostValues::<B>::new(input), HostValues::<B>::new(input_weight), HostValues::<B>::new(recurrent));
+    let hidden = kernel::relu_rnn_forward(dims, input.values(), input_weight.values(), recurrent.values());
+    from_host::<B, 3>(hidden, [dims.batch, dims.steps, dims.neurons], &device)
 }
 
 /// Calls `plain` on a device without autodiff and `tracked` (with the device's checkpoint
@@ -382,7 +410,7 @@ pub fn relu_rnn_layer(input: Tensor<3>, input_weight: Tensor<2>, recurrent: Tens
             {
                 let p = |t: Tensor<2>| t.try_into_primitive::<B>().expect("one device");
                 let input = input.try_into_primitive::<B>().expect("one device");
-                Tensor::from_primitive::<B>(rnn_plain::<B>(&input, &p(input_weight), &p(recurrent)))
+                Tensor::from_primitive::<B>(rnn_plain::<B>(input, p(input_weight), p(recurrent)))
             },
             tracked
         )
@@ -401,25 +429,25 @@ struct LinearBackward;
 
 /// Parents: input `[batch, steps, inputs]`, weight `[outputs, inputs]`; the state keeps both.
 impl<B: Backend> Backward<B, 2> for LinearBackward {
-    type State = (FloatTensor<B>, FloatTensor<B>);
+    type State = (Dims, HostValues<B>, HostValues<B>);
 
     fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
-        let (input, weight) = ops.state;
+        let (dims, input, weight) = ops.state;
         let grad_output = grads.consume::<B>(&ops.node);
         let device = grad_output.device();
-        let dims = dims_of(&input, &weight);
         let (rows, m, n) = (dims.batch * dims.steps, dims.inputs, dims.neurons);
-        let grad_output = host_values::<B>(&grad_output);
+        let grad_output = HostValues::<B>::new(grad_output);
+        let grad_output = grad_output.values();
         if ops.parents[0].is_some() {
             // dL/dx = δ·W
             let mut grad_input = kernel::zeroed(rows * m);
-            simd::gemm(rows, n, m, &grad_output, &host_values::<B>(&weight), false, false, &mut grad_input);
+            simd::gemm(rows, n, m, grad_output, weight.values(), false, false, &mut grad_input);
             register!(B, ops, grads, &device, 0, grad_input, &[dims.batch, dims.steps, m]);
         }
         if ops.parents[1].is_some() {
             // dL/dW = δᵀ·x, summed over rows in order
             let mut grad_weight = vec![0.0; n * m];
-            simd::gemm_sum_outer(rows, n, m, &grad_output, &host_values::<B>(&input), &mut grad_weight);
+            simd::gemm_sum_outer(rows, n, m, grad_output, input.values(), &mut grad_weight);
             register!(B, ops, grads, &device, 1, grad_weight, &[n, m]);
         }
     }
@@ -428,21 +456,24 @@ impl<B: Backend> Backward<B, 2> for LinearBackward {
 /// `x·Wᵀ` for every row of `input`, on the host. A narrow output (the readout's few
 /// channels) is computed transposed, `W·xᵀ`, so that the product vectorises across rows;
 /// each output's sum is the same either way.
-fn linear_forward<B: Backend>(input: &FloatTensor<B>, weight: &FloatTensor<B>) -> FloatTensor<B> {
-    let device = input.device();
-    let dims = dims_of(input, weight);
+/// Returns the output, and the op's shape and operands for its backward pass.
+fn linear_forward<B: Backend>(
+    input: FloatTensor<B>,
+    weight: FloatTensor<B>,
+) -> (FloatTensor<B>, (Dims, HostValues<B>, HostValues<B>)) {
+    let (device, dims) = (input.device(), dims_of(&input, &weight));
     let (rows, m, n) = (dims.batch * dims.steps, dims.inputs, dims.neurons);
-    let (input, weight) = (host_values::<B>(input), host_values::<B>(weight));
+    let (input, weight) = (HostValues::new(input), HostValues::new(weight));
     let output = if n >= 16 {
         let mut output = kernel::zeroed(rows * n);
-        simd::gemm(rows, m, n, &input, &weight, true, false, &mut output);
+        simd::gemm(rows, m, n, input.values(), weight.values(), true, false, &mut output);
         output
     } else {
         let mut transposed = kernel::zeroed(n * rows);
-        simd::gemm(n, m, rows, &weight, &input, true, false, &mut transposed);
+        simd::gemm(n, m, rows, weight.values(), input.values(), true, false, &mut transposed);
         kernel::transpose(&transposed, n, rows)
     };
-    from_host::<B, 3>(output, [dims.batch, dims.steps, n], &device)
+    (from_host::<B, 3>(output, [dims.batch, dims.steps, n], &device), (dims, input, weight))
 }
 
 fn linear_autodiff<B: Backend, C: CheckpointStrategy>(
@@ -451,9 +482,9 @@ fn linear_autodiff<B: Backend, C: CheckpointStrategy>(
 ) -> FloatTensor<Autodiff<B, C>> {
     let (input, input_node) = input.into_parts();
     let (weight, weight_node) = weight.into_parts();
-    let output = linear_forward::<B>(&input, &weight);
+    let (output, state) = linear_forward::<B>(input, weight);
     match LinearBackward.prepare::<C>([input_node, weight_node]).compute_bound().stateful() {
-        OpsKind::Tracked(prep) => prep.finish((input, weight), output),
+        OpsKind::Tracked(prep) => prep.finish(state, output),
         OpsKind::UnTracked(prep) => prep.finish(output),
     }
 }
@@ -482,7 +513,7 @@ pub fn linear(input: Tensor<3>, weight: Tensor<2>) -> Tensor<3> {
             {
                 let input = input.try_into_primitive::<B>().expect("one device");
                 let weight = weight.try_into_primitive::<B>().expect("one device");
-                Tensor::from_primitive::<B>(linear_forward::<B>(&input, &weight))
+                Tensor::from_primitive::<B>(linear_forward::<B>(input, weight).0)
             },
             tracked
         )
