@@ -13,7 +13,7 @@ use burn::tensor::Tensor;
 use datagen::dataset::{DatasetConfig, FlightEntry, Group, Split, generate_flight};
 use snn_train::config::BackendKind;
 use snn_train::dataset::{Channel, DataConfig};
-use snn_train::loss::LossConfig;
+use snn_train::loss::{LossConfig, SparsityConfig};
 use snn_train::model::{NetworkConfig, NeuronKind};
 use snn_train::train::batch_tensors;
 
@@ -53,6 +53,8 @@ struct Case {
     backend: BackendKind,
     /// Initial threshold: higher ones give the sparse rates a regularised network trains to.
     threshold: f32,
+    /// The spike-rate regulariser in the loss (the sparse networks train with one).
+    sparsity: SparsityConfig,
 }
 
 fn data(inputs: &[&str], targets: &[&str], input_scale: &[f32], target_scale: &[f32]) -> DataConfig {
@@ -111,6 +113,7 @@ fn main() {
         steps,
         backend,
         threshold: 1.0,
+        sparsity: SparsityConfig::default(),
     };
     for steps in [500, 1000, 2500] {
         cases.push(estimator_case("SNN estimator 6→150→150r→3", NeuronKind::Spiking, 150, steps, BackendKind::Flex));
@@ -128,6 +131,12 @@ fn main() {
         case.threshold = threshold;
         cases.push(case);
     }
+    // As `est.toml` trains it: ≈ 9% spikes, the loss penalising the excess over 10%.
+    let mut case =
+        estimator_case("SNN est., ≈ 9%, est.toml sparsity", NeuronKind::Spiking, 150, 2500, BackendKind::Flex);
+    case.threshold = 3.5;
+    case.sparsity = SparsityConfig { l1_weight: Vec::new(), target_rate: vec![0.10], excess_weight: vec![2.0] };
+    cases.push(case);
     cases.push(estimator_case("SNN estimator (ndarray backend)", NeuronKind::Spiking, 150, 2500, BackendKind::Ndarray));
     cases.push(estimator_case("ANN estimator 6→150→150r→3", NeuronKind::Relu, 150, 2500, BackendKind::Flex));
     for hidden in [64, 256] {
@@ -151,6 +160,7 @@ fn main() {
             steps: 2500,
             backend: BackendKind::Flex,
             threshold: 1.0,
+            sparsity: SparsityConfig::default(),
         });
     }
 
@@ -195,7 +205,10 @@ fn main() {
             let (xt, yt) = batch_tensors(&batch, inputs.len(), targets.len(), &device);
             let started = Instant::now();
             let forward = model.forward_with(xt, snn_train::model::Loop::Fused);
-            let value = loss.loss(forward.output, yt);
+            let mut value = loss.loss(forward.output, yt);
+            if let Some(penalty) = case.sparsity.penalty(&forward.hidden) {
+                value = value + penalty;
+            }
             let grads = GradientsParams::from_grads(value.backward(), &model);
             model = optim.step(1e-4, model, grads);
             let elapsed = started.elapsed().as_secs_f64();

@@ -21,6 +21,8 @@ use burn::tensor::{DispatchTensor, GradientCheckpointingStrategy, Tensor, Tensor
 
 use std::any::{Any, TypeId};
 
+use rayon::prelude::*;
+
 use burn::backend::flex::FlexTensor;
 
 use crate::kernel::{self, Dims, InputKind, LifParams, TraceView};
@@ -534,4 +536,83 @@ pub fn burn_linear(input: Tensor<3>, weight: Tensor<2>) -> Tensor<3> {
     let [batch, steps, inputs] = input.dims();
     let outputs = weight.dims()[0];
     input.reshape([batch * steps, inputs]).matmul(weight.transpose()).reshape([batch, steps, outputs])
+}
+
+#[derive(Debug)]
+struct RateBackward;
+
+/// Parent: the spike train; the state, its shape.
+impl<B: Backend> Backward<B, 1> for RateBackward {
+    type State = [usize; 3];
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let shape = ops.state;
+        let grad = grads.consume::<B>(&ops.node);
+        let device = grad.device();
+        let grad = to_host::<B>(grad)[0];
+        let elements = shape.iter().product::<usize>();
+        // Burn's `mean` backward: `(1/n as f64) as f32 · grad` in every element.
+        let each = (1.0_f64 / elements as f64) as f32 * grad;
+        register!(B, ops, grads, &device, 0, kernel::filled(elements, each), &shape);
+    }
+}
+
+/// The mean of `spikes`, counted on the host: `Σ / n` in `f32` as Burn's `mean`, the sum
+/// taken in `f64` over fixed chunks in parallel — exact for a spike train (an integer count),
+/// so the same bits as Burn's, whose serial sum was a tenth of a training step.
+fn rate_forward<B: Backend>(spikes: FloatTensor<B>) -> (FloatTensor<B>, [usize; 3]) {
+    let device = spikes.device();
+    let dims = spikes.shape();
+    let shape = [dims[0], dims[1], dims[2]];
+    let values = HostValues::<B>::new(spikes);
+    let sum: f64 = values
+        .values()
+        .par_chunks(1 << 16)
+        .map(|chunk| chunk.iter().map(|v| f64::from(*v)).sum::<f64>())
+        .collect::<Vec<f64>>()
+        .into_iter()
+        .sum();
+    let rate = sum as f32 / values.values().len() as f32;
+    (from_host::<B, 1>(vec![rate], [1], &device), shape)
+}
+
+fn rate_autodiff<B: Backend, C: CheckpointStrategy>(
+    spikes: FloatTensor<Autodiff<B, C>>,
+) -> FloatTensor<Autodiff<B, C>> {
+    let (spikes, node) = spikes.into_parts();
+    let (rate, shape) = rate_forward::<B>(spikes);
+    match RateBackward.prepare::<C>([node]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish(shape, rate),
+        OpsKind::UnTracked(prep) => prep.finish(rate),
+    }
+}
+
+/// A layer's spike rate, the mean of its spike train `[batch, steps, neurons]` (spikes per
+/// neuron-step), as Burn's `mean` computes it, bit for bit, forward and backward — on the
+/// worker threads (Flex; Burn's own `mean` elsewhere).
+pub fn spike_rate(spikes: Tensor<3>) -> Tensor<1> {
+    fn on<B: Backend>(spikes: Tensor<3>) -> Tensor<1>
+    where
+        DispatchTensor: DispatchKindConversion<B>
+            + DispatchKindConversion<Autodiff<B, NoCheckpointing>>
+            + DispatchKindConversion<Autodiff<B, BalancedCheckpointing>>,
+    {
+        let device = spikes.device();
+        macro_rules! tracked {
+            ($inner:ty, $C:ty) => {{
+                let spikes = spikes.try_into_primitive::<Autodiff<$inner, $C>>().expect("one device");
+                Tensor::from_primitive::<Autodiff<$inner, $C>>(rate_autodiff::<$inner, $C>(spikes))
+            }};
+        }
+        dispatch!(
+            B,
+            device,
+            Tensor::from_primitive::<B>(rate_forward::<B>(spikes.try_into_primitive::<B>().expect("one device")).0),
+            tracked
+        )
+    }
+    match spikes.device().without_autodiff().as_dispatch() {
+        DispatchDevice::Flex(_) => on::<Flex>(spikes),
+        _ => spikes.mean(),
+    }
 }

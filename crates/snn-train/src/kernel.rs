@@ -58,12 +58,17 @@ impl Dims {
     }
 }
 
-/// `len` zeros, written by the worker threads: a layer's buffers are tens of MB each, and
-/// zeroing them on the calling thread alone would serialise a share of every step.
-pub fn zeroed(len: usize) -> Vec<f32> {
+/// `len` copies of `value`, written by the worker threads: a layer's buffers are tens of MB
+/// each, and filling them on the calling thread alone would serialise a share of every step.
+pub fn filled(len: usize, value: f32) -> Vec<f32> {
     let mut buffer = Vec::with_capacity(len);
-    buffer.par_extend(rayon::iter::repeat_n(0.0_f32, len));
+    buffer.par_extend(rayon::iter::repeat_n(value, len));
     buffer
+}
+
+/// `len` zeros, as [`filled`].
+pub fn zeroed(len: usize) -> Vec<f32> {
+    filled(len, 0.0)
 }
 
 /// `[rows, cols]` → `[cols, rows]`.

@@ -185,7 +185,7 @@ impl SparsityConfig {
             return None;
         }
         hidden.iter().enumerate().fold(None, |total, (l, spikes)| {
-            let rate = spikes.clone().mean();
+            let rate = crate::fused::spike_rate(spikes.clone());
             let mut term = rate.clone().mul_scalar(Self::at(&self.l1_weight, l));
             let excess_weight = Self::at(&self.excess_weight, l);
             if excess_weight > 0.0 {

@@ -264,3 +264,26 @@ fn spike_rate_regulariser_gradients_match_finite_differences_and_the_fused_kerne
         assert!(error <= 1e-4, "gradient of {name} differs by {error:e}");
     }
 }
+
+/// The regulariser's fused spike rate against Burn's own `mean`: the same bits forward and
+/// backward on a spike train (sparse 0/1 values; a size and gradient for which `g/n` and
+/// `(1/n)·g` round apart).
+#[test]
+fn the_fused_spike_rate_is_burns_mean_bit_for_bit() {
+    let device = device();
+    let mut rng = StdRng::seed_from_u64(5);
+    let spikes: Vec<f32> = (0..3 * 97 * 43).map(|_| f32::from(rng.random::<f32>() < 0.07)).collect();
+    let leaf = || Tensor::<3>::from_data(TensorData::new(spikes.clone(), [3, 97, 43]), &device).require_grad();
+    let (ours, burns) = (leaf(), leaf());
+    let (fused, plain) = (snn_train::fused::spike_rate(ours.clone()), burns.clone().mean());
+    let bits = |t: Tensor<1>| t.into_scalar::<f32>().to_bits();
+    assert_eq!(bits(fused.clone()), bits(plain.clone()), "forward");
+    let grad = |t: &Tensor<3>, g: &burn::tensor::Gradients| -> Vec<u32> {
+        let values: Vec<f32> = t.grad(g).expect("a gradient").into_data().try_into_vec().unwrap();
+        values.iter().map(|v| v.to_bits()).collect()
+    };
+    let (fused_grads, plain_grads) = (fused.mul_scalar(0.77).backward(), plain.mul_scalar(0.77).backward());
+    let fused_grad = grad(&ours, &fused_grads);
+    assert!(fused_grad.iter().all(|g| *g != 0), "every element gets the gradient");
+    assert_eq!(fused_grad, grad(&burns, &plain_grads), "backward");
+}
