@@ -62,7 +62,11 @@ impl Dims {
 /// each, and filling them on the calling thread alone would serialise a share of every step.
 pub fn filled(len: usize, value: f32) -> Vec<f32> {
     let mut buffer = Vec::with_capacity(len);
-    buffer.par_extend(rayon::iter::repeat_n(value, len));
+    buffer.spare_capacity_mut()[..len]
+        .par_chunks_mut(1 << 16)
+        .for_each(|chunk| chunk.fill(std::mem::MaybeUninit::new(value)));
+    // SAFETY: the first `len` elements were all written just above.
+    unsafe { buffer.set_len(len) };
     buffer
 }
 
