@@ -551,9 +551,12 @@ impl<B: Backend> Backward<B, 1> for RateBackward {
         let device = grad.device();
         let grad = to_host::<B>(grad)[0];
         let elements = shape.iter().product::<usize>();
-        // Burn's `mean` backward: `(1/n as f64) as f32 · grad` in every element.
+        // Burn's `mean` backward: `(1/n as f64) as f32 · grad` in every element. A zero one
+        // (a rate under its target, without an L1 term) is left out rather than added.
         let each = (1.0_f64 / elements as f64) as f32 * grad;
-        register!(B, ops, grads, &device, 0, kernel::filled(elements, each), &shape);
+        if each != 0.0 {
+            register!(B, ops, grads, &device, 0, kernel::filled(elements, each), &shape);
+        }
     }
 }
 
