@@ -482,10 +482,10 @@ pub fn relu_rnn_forward(dims: Dims, input: &[f32], input_weight: &[f32], recurre
             gemm(sequences, n, n, &state, &r_by_source, false, true, &mut pre);
             for b in 0..sequences {
                 let row = (b * dims.steps + t) * n;
-                for k in 0..n {
-                    let h = pre[b * n + k].max(0.0);
-                    state[b * n + k] = h;
-                    hidden[row + k] = h;
+                let out = state[b * n..(b + 1) * n].iter_mut().zip(&mut hidden[row..row + n]);
+                for ((state, hidden), pre) in out.zip(&pre[b * n..(b + 1) * n]) {
+                    *state = pre.max(0.0);
+                    *hidden = *state;
                 }
             }
         }
@@ -533,10 +533,10 @@ pub fn relu_rnn_backward(
                 gemm(sequences, n, n, &d_pre_next, recurrent, false, true, &mut g);
                 for b in 0..sequences {
                     let row = (b * dims.steps + t) * n;
-                    for k in 0..n {
-                        let d = if hidden[row + k] > 0.0 { g[b * n + k] } else { 0.0 };
-                        d_pre_next[b * n + k] = d;
-                        d_pre[row + k] = d;
+                    let out = d_pre_next[b * n..(b + 1) * n].iter_mut().zip(&mut d_pre[row..row + n]);
+                    for ((next, d), (h, g)) in out.zip(hidden[row..row + n].iter().zip(&g[b * n..(b + 1) * n])) {
+                        *next = if *h > 0.0 { *g } else { 0.0 };
+                        *d = *next;
                     }
                 }
             }
