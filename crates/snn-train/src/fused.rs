@@ -294,27 +294,25 @@ fn rnn_autodiff<B: Backend, C: CheckpointStrategy>(
     let (input, input_node) = input.into_parts();
     let (input_weight, weight_node) = input_weight.into_parts();
     let (recurrent, recurrent_node) = recurrent.into_parts();
+    let (output, state) = rnn_forward::<B>(input, input_weight, recurrent);
+    match RnnBackward.prepare::<C>([input_node, weight_node, recurrent_node]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish(state, output),
+        OpsKind::UnTracked(prep) => prep.finish(output),
+    }
+}
+
+/// Returns the output, and what the backward pass keeps.
+fn rnn_forward<B: Backend>(
+    input: FloatTensor<B>,
+    input_weight: FloatTensor<B>,
+    recurrent: FloatTensor<B>,
+) -> (FloatTensor<B>, RnnState<B>) {
     let (device, dims) = (input.device(), dims_of(&input, &input_weight));
     let (input, input_weight, recurrent) =
         (HostValues::new(input), HostValues::new(input_weight), HostValues::new(recurrent));
     let hidden = kernel::relu_rnn_forward(dims, input.values(), input_weight.values(), recurrent.values());
     let (output, hidden) = HostValues::output(hidden, [dims.batch, dims.steps, dims.neurons], &device);
-    match RnnBackward.prepare::<C>([input_node, weight_node, recurrent_node]).compute_bound().stateful() {
-        OpsKind::Tracked(prep) => prep.finish(RnnState { dims, input, input_weight, recurrent, hidden }, output),
-        OpsKind::UnTracked(prep) => prep.finish(output),
-    }
-}
-
-fn rnn_plain<B: Backend>(
-    input: FloatTensor<B>,
-    input_weight: FloatTensor<B>,
-    recurrent: FloatTensor<B>,
-) -> FloatTensor<B> {
-    let (device, dims) = (input.device(), dims_of(&input, &input_weight));
-    let (input, input_weight, recurrent) =
-        (HostValues::<B>::new(input), HostValues::<B>::new(input_weight), HostValues::<B>::new(recurrent));
-    let hidden = kernel::relu_rnn_forward(dims, input.values(), input_weight.values(), recurrent.values());
-    from_host::<B, 3>(hidden, [dims.batch, dims.steps, dims.neurons], &device)
+    (output, RnnState { dims, input, input_weight, recurrent, hidden })
 }
 
 /// Calls `plain` on a device without autodiff and `tracked` (with the device's checkpoint
@@ -412,7 +410,7 @@ pub fn relu_rnn_layer(input: Tensor<3>, input_weight: Tensor<2>, recurrent: Tens
             {
                 let p = |t: Tensor<2>| t.try_into_primitive::<B>().expect("one device");
                 let input = input.try_into_primitive::<B>().expect("one device");
-                Tensor::from_primitive::<B>(rnn_plain::<B>(input, p(input_weight), p(recurrent)))
+                Tensor::from_primitive::<B>(rnn_forward::<B>(input, p(input_weight), p(recurrent)).0)
             },
             tracked
         )
