@@ -141,6 +141,14 @@ impl FlightLog {
         self.columns.iter().map(|(c, _)| *c)
     }
 
+    /// The rows in `range`, every column with them (row times as they were).
+    pub fn rows(&self, range: std::ops::Range<usize>) -> FlightLog {
+        FlightLog {
+            time_s: self.time_s[range.clone()].to_vec(),
+            columns: self.columns.iter().map(|(c, v)| (*c, v[range.clone()].to_vec())).collect(),
+        }
+    }
+
     /// Three columns as vectors, if all are present.
     pub fn vectors(&self, columns: [Column; 3]) -> Option<Vec<[f32; 3]>> {
         let [x, y, z] = columns.map(|c| self.get(c));

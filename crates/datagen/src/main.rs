@@ -86,6 +86,10 @@ enum Command {
         /// A log (file name) for the test split, never trained on; repeatable.
         #[arg(long)]
         test: Vec<String>,
+        /// The last this many seconds of every training log at least twice as long become a
+        /// validation flight of their own (0: none).
+        #[arg(long, default_value_t = 0.0)]
+        validation_tail_s: f32,
         /// Leave out logs that cannot be trained on (listed) instead of failing.
         #[arg(long)]
         skip_unusable: bool,
@@ -205,9 +209,9 @@ fn run(cli: Cli) -> Result<()> {
                 summary.real_time_factor()
             );
         }
-        Command::Real { logs, mapping, stack, validation, test, skip_unusable, out } => {
+        Command::Real { logs, mapping, stack, validation, test, validation_tail_s, skip_unusable, out } => {
             let stack = load_stack(&stack, &[])?;
-            let split = datagen::real::RealSplit { validation, test };
+            let split = datagen::real::RealSplit { validation, test, validation_tail_s };
             let summary = datagen::real::build(&logs, &mapping, &stack, &split, skip_unusable, &out)?;
             for unusable in &summary.skipped {
                 eprintln!("skipped {}: {}", unusable.log.display(), unusable.reason);

@@ -1,6 +1,7 @@
 //! Real datasets: a folder of recorded logs, imported and labelled by replaying the baseline
 //! stack over each log's IMU (as the seed paper labels its real flights), in the directory
-//! format of a generated dataset — group `real`, one flight per log, split by log.
+//! format of a generated dataset — group `real`, one flight per log, split by log (and, on
+//! request, each training log's last seconds a validation flight of their own).
 //!
 //! `flights/NNNN.csv` holds the labels (the replayed stack: attitude, RLS means, offsets,
 //! yaw-rate target) with the log's IMU and references; `onboard/NNNN.csv` beside it holds the
@@ -43,6 +44,12 @@ pub struct RealSource {
 pub struct RealSplit {
     pub validation: Vec<String>,
     pub test: Vec<String>,
+    /// Of every training log at least twice as long, the last `validation_tail_s` seconds
+    /// (rows at the sample rate) become a validation flight of their own (0: none) — a real validation split where
+    /// every log is needed for training, as in a leave-one-log-out fold. The labels are
+    /// replayed over the whole log first, so both parts carry what the robot's stack
+    /// computed there.
+    pub validation_tail_s: f32,
 }
 
 /// A log that cannot be trained on, and why.
@@ -132,6 +139,12 @@ pub fn build(
     if let Some(both) = split.validation.iter().find(|v| split.test.contains(v)) {
         return Err(Error::file(folder, format!("{both:?} is given both as --validation and as --test")));
     }
+    if !(split.validation_tail_s.is_finite() && split.validation_tail_s >= 0.0) {
+        return Err(Error::file(
+            folder,
+            format!("validation tail of {} s: expected a finite length ≥ 0 s", split.validation_tail_s),
+        ));
+    }
     let mapping_bytes = std::fs::read(mapping_path).map_err(|e| Error::io(mapping_path, e))?;
     let dt = stack.sample_period_s();
     let mut flights: Vec<(FlightEntry, FlightLog, FlightLog)> = Vec::new();
@@ -150,25 +163,38 @@ pub fn build(
         let labels = label(&onboard, stack);
         let frequency_hz =
             crate::wingbeat::period_rows(&labels).map_or(stack.cpg.frequency_hz, |p| 1.0 / (p as f32 * dt));
-        let index = flights.len();
-        let split = if split.test.contains(name) {
+        let log_split = if split.test.contains(name) {
             Split::Test
         } else if split.validation.contains(name) {
             Split::Validation
         } else {
             Split::Train
         };
-        let entry = FlightEntry {
-            file: format!("flights/{index:04}.csv"),
-            group: Group::Real,
-            scenario: report.experiment,
-            split,
-            duration_s: (onboard.time_s().last().copied().unwrap_or(0.0) + f64::from(dt)) as f32,
-            frequency_hz: [frequency_hz; 2],
-            seed: 0,
-            recorded: Some(RecordedFlight { source: name.clone(), onboard: format!("onboard/{index:04}.csv") }),
+        let rows = onboard.len();
+        let tail_rows = (split.validation_tail_s / dt).round() as usize;
+        let parts = if log_split == Split::Train && tail_rows > 0 && rows >= 2 * tail_rows {
+            vec![(0..rows - tail_rows, Split::Train), (rows - tail_rows..rows, Split::Validation)]
+        } else {
+            vec![(0..rows, log_split)]
         };
-        flights.push((entry, labels, onboard));
+        for (range, split) in parts {
+            let index = flights.len();
+            let (labels, onboard) = (labels.rows(range.clone()), onboard.rows(range.clone()));
+            // From the log's start (a tail: its first row) to the end of the last row.
+            let time_s = onboard.time_s();
+            let start_s = if range.start == 0 { 0.0 } else { time_s[0] };
+            let entry = FlightEntry {
+                file: format!("flights/{index:04}.csv"),
+                group: Group::Real,
+                scenario: report.experiment.clone(),
+                split,
+                duration_s: (time_s.last().copied().unwrap_or(0.0) - start_s + f64::from(dt)) as f32,
+                frequency_hz: [frequency_hz; 2],
+                seed: 0,
+                recorded: Some(RecordedFlight { source: name.clone(), onboard: format!("onboard/{index:04}.csv") }),
+            };
+            flights.push((entry, labels, onboard));
+        }
     }
     if flights.is_empty() {
         return Err(Error::file(folder, "holds no log that can be trained on (every one is listed above as unusable)"));

@@ -28,7 +28,7 @@ fn the_real_logs_become_a_dataset_split_by_log() {
     let names: Vec<String> =
         recorded_logs(&folder).unwrap().iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(names.len(), 3);
-    let split = RealSplit { validation: vec![names[1].clone()], test: vec![names[0].clone()] };
+    let split = RealSplit { validation: vec![names[1].clone()], test: vec![names[0].clone()], ..RealSplit::default() };
     let summary = build(&folder, &mapping, &stack(), &split, false, &out).unwrap();
     assert_eq!(summary.generation.flights, 3);
     assert!(summary.skipped.is_empty());
@@ -70,6 +70,41 @@ fn the_real_logs_become_a_dataset_split_by_log() {
     assert_eq!(again.generation.reused, 3);
     let error = build(&folder, &mapping, &stack(), &RealSplit::default(), false, &out).unwrap_err().to_string();
     assert!(error.contains("holds a dataset made from other logs, mapping, stack or splits"), "{error}");
+
+    // A validation tail of 12 s: of the training logs (19.9 s and 79 s) only the one at
+    // least twice as long is cut, into its first 67 s (training) and its last 12 s
+    // (validation), each exactly the rows of the whole log's labels and onboard values.
+    let tailed = out.with_file_name("real-tail");
+    let tail = RealSplit { test: vec![names[0].clone()], validation_tail_s: 12.0, ..RealSplit::default() };
+    let summary = build(&folder, &mapping, &stack(), &tail, false, &tailed).unwrap();
+    let parts: Vec<(&str, Split)> = summary.flights.iter().map(|(log, _, split)| (log.as_str(), *split)).collect();
+    let expected = [(0, Split::Test), (1, Split::Train), (2, Split::Train), (2, Split::Validation)];
+    assert_eq!(parts, expected.map(|(i, split)| (names[i].as_str(), split)));
+    let manifest = Manifest::load(&tailed).unwrap();
+    for (whole, kind) in [("flights/0002.csv", "labels"), ("onboard/0002.csv", "onboard")] {
+        let whole = FlightLog::read(&out.join(whole)).unwrap();
+        let (head, last) = (&manifest.flights[2], &manifest.flights[3]);
+        let file = |e: &datagen::dataset::FlightEntry| {
+            if kind == "labels" { e.file.clone() } else { e.recorded.as_ref().unwrap().onboard.clone() }
+        };
+        let (head, last) =
+            (FlightLog::read(&tailed.join(file(head))).unwrap(), FlightLog::read(&tailed.join(file(last))).unwrap());
+        let cut = whole.len() - 1200;
+        assert_eq!((head.len(), last.len()), (cut, 1200), "{kind}");
+        assert_eq!(head.time_s(), &whole.time_s()[..cut]);
+        assert_eq!(last.time_s(), &whole.time_s()[cut..]);
+        for column in whole.columns() {
+            assert_eq!(head.get(column), Some(&whole.get(column).unwrap()[..cut]), "{kind} {}", column.name());
+            assert_eq!(last.get(column), Some(&whole.get(column).unwrap()[cut..]), "{kind} {}", column.name());
+        }
+    }
+    let duration = |i: usize| manifest.flights[i].duration_s;
+    let whole_s = Manifest::load(&out).unwrap().flights[2].duration_s;
+    // 1200 rows at 100 Hz span 12 s and the gaps among them.
+    assert!(duration(3) >= 12.0 && (duration(2) + duration(3) - whole_s).abs() < 0.02, "{manifest:?}");
+    let negative = RealSplit { validation_tail_s: -1.0, ..RealSplit::default() };
+    let error = build(&folder, &mapping, &stack(), &negative, false, &out.with_file_name("real-bad")).unwrap_err();
+    assert!(error.to_string().contains("validation tail of -1 s: expected a finite length ≥ 0 s"), "{error}");
 }
 
 /// A recorded log cut to its first `lines` lines.
@@ -108,7 +143,7 @@ fn unusable_logs_are_refused_or_listed() {
     assert_eq!(summary.skipped.len(), 1);
     assert!(summary.skipped[0].log.ends_with(&short_name));
 
-    let unknown = RealSplit { validation: Vec::new(), test: vec!["nope.csv".to_owned()] };
+    let unknown = RealSplit { test: vec!["nope.csv".to_owned()], ..RealSplit::default() };
     let error = build(&logs, &mapping, &stack, &unknown, true, &scratch.join("d")).unwrap_err().to_string();
     assert!(error.contains("--test \"nope.csv\" is not one of its logs"), "{error}");
 }

@@ -148,9 +148,23 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                 .filter(|l| *l != name)
                 .collect();
             assert_eq!(sources, others, "{name}");
+            // Of the training logs only the stroke-velocity one is long enough (≥ 2 × 12 s) for
+            // pipeline.toml's validation tail: its last 12 s validate, on real flight.
+            let tails: Vec<&str> = manifest
+                .flights
+                .iter()
+                .filter(|f| f.split == datagen::dataset::Split::Validation)
+                .map(|f| f.recorded.as_ref().unwrap().source.as_str())
+                .collect();
+            let strokvel =
+                logs.iter().map(|l| l.file_name().unwrap().to_string_lossy()).find(|l| l.contains("strokvel"));
+            let expected: Vec<String> = strokvel.filter(|l| *l != name).map(|l| l.into_owned()).into_iter().collect();
+            assert_eq!(tails, expected, "{name}");
             for network in ["est", "ann-est"] {
                 let metrics = std::fs::read_to_string(fold.join("train").join(network).join("metrics.csv")).unwrap();
-                assert!(metrics.lines().next().unwrap().contains("val_loss@synthetic"), "{name} {network}");
+                let header = metrics.lines().next().unwrap();
+                assert!(header.contains("val_loss@synthetic"), "{name} {network}");
+                assert_eq!(header.contains("val_loss@real"), !expected.is_empty(), "{name} {network}: {header}");
             }
             for cascade in ["snn-pitch", "ann-pitch"] {
                 Deployed::load(cascade, &fold.join(format!("{cascade}.snn"))).unwrap();
@@ -351,6 +365,13 @@ fn bad_pipeline_configs_are_refused_naming_the_key() {
     refused(&["real_training.weight=0.0"], "real_training.weight");
     refused(&["real_training.window_steps=0"], "real_training.window_steps");
     refused(&["real_training.synthetic=\"/nonexistent/datagen.toml\""], "real_training.synthetic");
+    refused(&["real_training.validation_tail_s=-1.0"], "real_training.validation_tail_s");
+    // A tail shorter than a real window (1000 rows, 10 s) is refused before any work.
+    let overrides = vec!["real_training.validation_tail_s=5.0".to_owned()];
+    let loaded = LoadedPipeline::load(&config, &overrides).unwrap();
+    let error = snn_train::lab::pipeline::run(&loaded, &Quiet).unwrap_err().to_string();
+    assert!(error.contains("real_training.validation_tail_s") && error.contains("at least a window: 10 s"), "{error}");
+    assert!(!dir.join("run").join("data").exists());
     refused(&["export.prune_threshold=1.5"], "key `export.prune_threshold`: must be a contribution share in [0, 1)");
     refused(&["export.prune_threshold=-0.1"], "export.prune_threshold");
     let _ = std::fs::remove_dir_all(&dir);

@@ -89,11 +89,20 @@ pub struct RealTraining {
     pub stride_steps: usize,
     /// Folds run: the first `folds` usable logs (file order) are each held out once; 0: all.
     pub folds: usize,
+    /// The last this many seconds of each fold's training logs (of those at least twice as
+    /// long) validate instead of train, so the fold's best epoch is chosen on real flight
+    /// too (0: on the synthetic validation flights alone). At least a window long.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub validation_tail_s: f32,
     /// Dataset config of the folds' synthetic flights, relative to this file (`datagen_overrides`
     /// applied); with `[residual]` on, their residuals are cut from the fold's training logs
     /// only. None: the folds train on the pipeline's dataset.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub synthetic: Option<PathBuf>,
+}
+
+fn is_zero(value: &f32) -> bool {
+    *value == 0.0
 }
 
 /// `[networks]`: training configs. Their `data.dataset` and `out` are replaced by the
@@ -293,6 +302,9 @@ impl LoadedPipeline {
             if r.window_steps == 0 || r.stride_steps == 0 {
                 return Err(Error::key(path, "real_training.window_steps", "and stride_steps must be ≥ 1"));
             }
+            if !(r.validation_tail_s.is_finite() && r.validation_tail_s >= 0.0) {
+                return Err(Error::key(path, "real_training.validation_tail_s", "must be finite and ≥ 0 s"));
+            }
             if let Some(synthetic) = r.synthetic.as_ref().map(|s| folder.join(s))
                 && !synthetic.is_file()
             {
@@ -359,6 +371,17 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
     // 1. Dataset, and the recorded flight every export's parity vector is made from.
     let c = &pipeline.config;
     let dataset_config = DatasetConfig::load_with(&pipeline.datagen, &c.datagen_overrides)?;
+    if let Some(r) = &c.real_training {
+        // A tail shorter than a window would validate nothing and train on less.
+        let window_s = r.window_steps as f32 * dataset_config.stack.sample_period_s();
+        if r.validation_tail_s > 0.0 && r.validation_tail_s < window_s {
+            return Err(Error::key(
+                &pipeline.path,
+                "real_training.validation_tail_s",
+                format!("must be 0 or at least a window: {window_s} s (real_training.window_steps)"),
+            ));
+        }
+    }
     let data_dir = out.join("data");
     let parity_flight = out.join("parity-flight.csv");
     let prune = c.export.prune_threshold.map(|threshold| PruneAt { threshold, set_in: (&pipeline.path, PRUNE_KEY) });
@@ -489,9 +512,14 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
             let stem = Path::new(held_out).file_stem().unwrap_or_default().to_string_lossy().into_owned();
             let fold_dir = out.join("folds").join(&stem);
             let dataset_dir = fold_dir.join("real");
-            let fold_hash = hash(&[b"fold", VERSION, real_hash.as_bytes(), held_out.as_bytes()]);
+            let tail_s = real_training.validation_tail_s;
+            let fold_hash = hash(&[b"fold", VERSION, real_hash.as_bytes(), held_out.as_bytes(), &tail_s.to_le_bytes()]);
             stages.run(&format!("fold-{stem}-data"), &fold_hash, &[&dataset_dir], progress, &mut records, |_| {
-                let split = datagen::real::RealSplit { validation: Vec::new(), test: vec![held_out.clone()] };
+                let split = datagen::real::RealSplit {
+                    validation: Vec::new(),
+                    test: vec![held_out.clone()],
+                    validation_tail_s: tail_s,
+                };
                 datagen::real::build(folder, &pipeline.mapping, &stack, &split, true, &dataset_dir).map(drop)
             })?;
             // The fold's synthetic flights carry the residuals of its training logs only.
