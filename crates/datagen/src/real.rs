@@ -45,10 +45,10 @@ pub struct RealSplit {
     pub validation: Vec<String>,
     pub test: Vec<String>,
     /// Of every training log at least twice as long, the last `validation_tail_s` seconds
-    /// (rows at the sample rate) become a validation flight of their own (0: none) — a real validation split where
-    /// every log is needed for training, as in a leave-one-log-out fold. The labels are
-    /// replayed over the whole log first, so both parts carry what the robot's stack
-    /// computed there.
+    /// (rows at the sample rate) become a validation flight of their own (0: none): a real
+    /// validation split where every log is needed for training, as in a leave-one-log-out
+    /// fold. The labels are replayed over the whole log first, so both parts carry what the
+    /// robot's stack computed there.
     pub validation_tail_s: f32,
 }
 
