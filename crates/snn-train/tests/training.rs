@@ -171,7 +171,7 @@ fn the_fine_tune_starts_from_the_first_phases_best_epoch_not_its_last() {
     // phase too slow to move any weight, so that it ends where it started.
     let path = config(
         &dir,
-        "epochs = 4\n[optimizer]\nlearning_rate = 3e-2\n[fine_tune]\nepochs = 0\nlearning_rate = 1e-20\n\
+        "epochs = 4\n[optimizer]\nlearning_rate = 6e-2\n[fine_tune]\nepochs = 0\nlearning_rate = 1e-20\n\
          [fine_tune.integral]\nweight = [0.0, 0.0, 0.3]\nstep_s = 0.01",
     );
     assert!(snn_train(&["--config", &path.to_string_lossy()]).status.success());
