@@ -48,7 +48,7 @@ fn write_configs(dir: &Path, real_logs: Option<&Path>) -> PathBuf {
         "extends = {}\nout = \"run\"\n{real}\
          datagen_overrides = [\"flight_duration_s=30.0\", \"demonstration_minutes=1.0\", \"synthetic_minutes=1.5\"]\n\
          training_overrides = [\"epochs=2\", \"max_batches_per_epoch=2\", \"batch_size=4\", \"data.window_steps=400\", \"data.stride_steps=400\"]\n\
-         {table}\n[evaluation]\nflights = 1\nflight_s = 15.0\nhover_s = 5.0\nsegment_s = 5.0\nsweep_hz = [2.0, 4.0]\n",
+         {table}\n[real_training.warm_start]\nepochs = 2\nfine_tune_epochs = 1\n\n[evaluation]\nflights = 1\nflight_s = 15.0\nhover_s = 5.0\nsegment_s = 5.0\nsweep_hz = [2.0, 4.0]\n",
         quoted(&configs.join("pipeline.toml"))
     );
     let path = dir.join("pipeline.toml");
@@ -165,6 +165,26 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                 let header = metrics.lines().next().unwrap();
                 assert!(header.contains("val_loss@synthetic"), "{name} {network}");
                 assert_eq!(header.contains("val_loss@real"), !expected.is_empty(), "{name} {network}: {header}");
+                // The warm start's 2 + 1 epochs, from the simulation-only network's best weights:
+                // 3 epochs of a few batches leave it far nearer those than its seed's initial ones.
+                assert_eq!(metrics.lines().count(), 1 + 3, "{name} {network}");
+                let resolved = snn_train::config::TrainConfig::load(&dir.join(format!("{network}.toml")), &[]).unwrap();
+                let device = resolved.config.backend.device(false);
+                let weights = |path: &Path| {
+                    let model = snn_train::train::load_weights(path, &resolved, &device).unwrap();
+                    model.parameters().into_iter().flat_map(|(_, values)| values).collect::<Vec<f32>>()
+                };
+                let (data, targets) = (resolved.config.data.inputs.len(), resolved.config.data.targets.len());
+                let initial = resolved.config.model.init(data, targets, resolved.config.seed, &device);
+                let initial: Vec<f32> = initial.parameters().into_iter().flat_map(|(_, values)| values).collect();
+                let fold_weights = weights(&fold.join("train").join(network).join("best.bin"));
+                let base_weights = weights(&run.join("train").join(network).join("best.bin"));
+                let distance = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f32>().sqrt();
+                let (to_base, to_initial) = (distance(&fold_weights, &base_weights), distance(&fold_weights, &initial));
+                assert!(
+                    to_base < 0.5 * to_initial,
+                    "{name} {network}: {to_base} from the base, {to_initial} from the seed's"
+                );
             }
             for cascade in ["snn-pitch", "ann-pitch"] {
                 Deployed::load(cascade, &fold.join(format!("{cascade}.snn"))).unwrap();
@@ -366,6 +386,8 @@ fn bad_pipeline_configs_are_refused_naming_the_key() {
     refused(&["real_training.window_steps=0"], "real_training.window_steps");
     refused(&["real_training.synthetic=\"/nonexistent/datagen.toml\""], "real_training.synthetic");
     refused(&["real_training.validation_tail_s=-1.0"], "real_training.validation_tail_s");
+    refused(&["real_training.warm_start.epochs=0"], "key `real_training.warm_start.epochs`: must be ≥ 1");
+    refused(&["real_training.warm_start.learning_rate_scale=0.0"], "real_training.warm_start.learning_rate_scale");
     // A tail shorter than a real window (1000 rows, 10 s) is refused before any work.
     let overrides = vec!["real_training.validation_tail_s=5.0".to_owned()];
     let loaded = LoadedPipeline::load(&config, &overrides).unwrap();

@@ -77,8 +77,9 @@ pub struct ExportSettings {
 }
 
 /// `[real_training]`: each fold holds one real log out, and retrains the estimators (SNN
-/// and ANN) on the synthetic dataset plus the other real logs; the held-out log is scored by
-/// them beside the simulation-only networks.
+/// and ANN) on the synthetic dataset plus the other real logs — from scratch, or from the
+/// simulation-only networks with `warm_start`; the held-out log is scored by them beside the
+/// simulation-only networks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RealTraining {
@@ -99,6 +100,27 @@ pub struct RealTraining {
     /// only. None: the folds train on the pipeline's dataset.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub synthetic: Option<PathBuf>,
+    /// Each fold's estimators start from the simulation-only ones' best weights and train
+    /// on for this schedule; none: from scratch, on their own configs' schedules.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm_start: Option<WarmStart>,
+}
+
+/// `[real_training.warm_start]`: the folds' schedule from the simulation-only weights.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WarmStart {
+    /// Epochs of the first phase (the config's loss and learning rate).
+    pub epochs: usize,
+    /// Epochs of the fine-tune phase, where the config has one.
+    pub fine_tune_epochs: usize,
+    /// Both phases' learning rates are the config's times this.
+    #[serde(default = "one")]
+    pub learning_rate_scale: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 fn is_zero(value: &f32) -> bool {
@@ -304,6 +326,18 @@ impl LoadedPipeline {
             }
             if !(r.validation_tail_s.is_finite() && r.validation_tail_s >= 0.0) {
                 return Err(Error::key(path, "real_training.validation_tail_s", "must be finite and ≥ 0 s"));
+            }
+            if let Some(warm) = r.warm_start {
+                if warm.epochs == 0 {
+                    return Err(Error::key(path, "real_training.warm_start.epochs", "must be ≥ 1"));
+                }
+                if !(warm.learning_rate_scale.is_finite() && warm.learning_rate_scale > 0.0) {
+                    return Err(Error::key(
+                        path,
+                        "real_training.warm_start.learning_rate_scale",
+                        "must be finite and > 0",
+                    ));
+                }
             }
             if let Some(synthetic) = r.synthetic.as_ref().map(|s| folder.join(s))
                 && !synthetic.is_file()
@@ -549,6 +583,14 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 let (Some(base), Some(controller)) = (find(estimator_key), find(controller_key)) else { continue };
                 let mut resolved = base.resolved.clone();
                 resolved.run_dir = fold_dir.join("train").join(&resolved.config.name);
+                if let Some(warm) = real_training.warm_start {
+                    resolved.config.epochs = warm.epochs;
+                    resolved.config.optimizer.learning_rate *= warm.learning_rate_scale;
+                    if let Some(fine_tune) = &mut resolved.config.fine_tune {
+                        fine_tune.epochs = warm.fine_tune_epochs;
+                        fine_tune.learning_rate *= warm.learning_rate_scale;
+                    }
+                }
                 if let Some((_, synthetic_dir)) = synthetic {
                     resolved.datasets[0].path = synthetic_dir.clone();
                 }
@@ -571,6 +613,13 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 ]);
                 let stage = format!("fold-{stem}-train-{}", resolved.config.name);
                 stages.run(&stage, &train_hash, &[&resolved.run_dir], progress, &mut records, |_| {
+                    let (latest, _) = crate::train::checkpoint_paths(&resolved.run_dir);
+                    if real_training.warm_start.is_some() && !latest.exists() {
+                        let best = crate::train::checkpoint_path(&base.resolved.run_dir, Which::Best);
+                        let device = resolved.config.backend.device(false);
+                        let weights = crate::train::load_weights(&best, &base.resolved, &device)?;
+                        crate::train::save_initial(&resolved, &weights)?;
+                    }
                     crate::train::train(&resolved, true, progress.training()).map(drop)
                 })?;
                 let estimator = Trained { key: estimator_key, resolved, hash: train_hash };
