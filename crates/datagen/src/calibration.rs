@@ -5,7 +5,7 @@
 //! peak-to-peak per wingbeat, and its frequency, the spectral peak between 1.5 and 6 Hz);
 //! and the offset-to-attitude response (slope of 1 s averages of the slow pitch against the
 //! pitch offset, and of 0.5 s averages of the yaw rate 0.3 s later against the yaw offset);
-//! and the IMU's spectral statistics (`crate::spectral`) over the contiguous runs of
+//! the yaw rate the robot settles into when nothing controls its yaw (its drift); and the IMU's spectral statistics (`crate::spectral`) over the contiguous runs of
 //! flapping rows, with the undulation frequency as the wingbeat fundamental.
 
 use crate::log::{Column, FlightLog};
@@ -21,6 +21,10 @@ pub struct Statistics {
     pub undulation_frequency_hz: f64,
     pub pitch_offset_gain: Option<f64>,
     pub yaw_offset_gain_dps_per_deg: Option<f64>,
+    /// Where the flight has no yaw reference (yaw free): the RMS over its 5 s windows of
+    /// flapping rows of the window's mean yaw rate, deg/s — the drift the wings' asymmetry
+    /// turns the robot at, which the estimator must follow.
+    pub yaw_free_rate_dps: Option<f64>,
     /// Tracking RMSE: slow pitch against its reference, yaw against its reference, deg.
     pub pitch_tracking_rmse_deg: Option<f64>,
     pub yaw_tracking_rmse_deg: Option<f64>,
@@ -169,6 +173,17 @@ pub fn statistics(log: &FlightLog, sample_period_s: f64) -> Option<Statistics> {
         stats.yaw_offset_gain_dps_per_deg = slope(&moving_average(&offset, window), &moving_average(&rate, window));
     }
     let rmse = |errors: Vec<f64>| (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt();
+    if let (Some(rate), None) = (log.get(Column::YawRateTarget), log.get(Column::RefYaw)) {
+        let window = 5 * second;
+        let means: Vec<f64> = contiguous_runs(&rows, &log.gap_steps())
+            .into_iter()
+            .flat_map(|run| {
+                (run.start..run.end.saturating_sub(window - 1)).step_by(window).map(move |start| start..start + window)
+            })
+            .map(|w| rate[w].iter().map(|v| f64::from(*v)).sum::<f64>() / window as f64)
+            .collect();
+        stats.yaw_free_rate_dps = (!means.is_empty()).then(|| rmse(means));
+    }
     if let (Some(reference), Some(slow)) = (log.get(Column::RefPitch), log.get(Column::PitchRls)) {
         stats.pitch_tracking_rmse_deg = Some(rmse(rows.iter().map(|&k| f64::from(reference[k] - slow[k])).collect()));
     }
@@ -195,6 +210,7 @@ pub fn pooled(all: &[Statistics]) -> Statistics {
         undulation_frequency_hz: weighted(&|s| s.undulation_frequency_hz),
         pitch_offset_gain: mean_of(&|s| s.pitch_offset_gain),
         yaw_offset_gain_dps_per_deg: mean_of(&|s| s.yaw_offset_gain_dps_per_deg),
+        yaw_free_rate_dps: mean_of(&|s| s.yaw_free_rate_dps),
         pitch_tracking_rmse_deg: mean_of(&|s| s.pitch_tracking_rmse_deg),
         yaw_tracking_rmse_deg: mean_of(&|s| s.yaw_tracking_rmse_deg),
         spectral: SpectralStatistics::pooled(&all.iter().filter_map(|s| s.spectral.as_ref()).collect::<Vec<_>>()),
@@ -218,6 +234,7 @@ pub fn rows(stats: &Statistics) -> Vec<(String, Option<f64>)> {
         ("pitch undulation frequency, Hz", Some(stats.undulation_frequency_hz)),
         ("pitch per deg of pitch offset", stats.pitch_offset_gain),
         ("yaw rate per deg of yaw offset, deg/s", stats.yaw_offset_gain_dps_per_deg),
+        ("yaw-free yaw rate, RMS of 5 s means, deg/s", stats.yaw_free_rate_dps),
     ]
     .into_iter()
     .map(|(name, value)| (name.to_owned(), value))
@@ -235,6 +252,36 @@ mod tests {
         let signal: Vec<f64> =
             (0..2000).map(|k| 30.0 * (2.0 * std::f64::consts::PI * 3.25 * k as f64 * 0.01).sin()).collect();
         assert!((spectral_peak_hz(&signal, 0.01, 1.5, 6.0) - 3.25).abs() < 0.006);
+    }
+
+    #[test]
+    fn yaw_free_rate_is_the_rms_of_window_means() {
+        // 20 s flapping at 100 Hz: 10 s turning at +30 deg/s, then 10 s at -40 deg/s. Four
+        // 5 s windows of backward differences: 29.94 (row 0 has no predecessor: rate 0), 30,
+        // -39.86 (row 1000 still steps +30 deg/s from row 999), -40.
+        let n = 2000;
+        let mut log = FlightLog::new((0..n).map(|k| k as f64 * 0.01).collect());
+        let yaw: Vec<f32> = (0..n)
+            .map(|k| {
+                let t = k as f32 * 0.01;
+                snn_infer::angle::wrap_deg(if k < 1000 { 30.0 * t } else { 300.0 - 40.0 * (t - 10.0) })
+            })
+            .collect();
+        let wingbeat: Vec<f32> =
+            (0..n).map(|k| 30.0 * (k as f32 * 0.01 * 3.25 * std::f32::consts::TAU).sin()).collect();
+        for c in Column::GYRO.into_iter().chain(Column::ACC) {
+            log.set(c, wingbeat.clone());
+        }
+        log.set(Column::Pitch, wingbeat.clone());
+        log.set(Column::Yaw, yaw);
+        log.set(Column::CpgAmplitude, vec![60.0; n]);
+        log.derive_yaw_rate_target(0.01);
+        let rate = statistics(&log, 0.01).unwrap().yaw_free_rate_dps.unwrap();
+        let expected = ((29.94_f64.powi(2) + 30.0_f64.powi(2) + 39.86_f64.powi(2) + 40.0_f64.powi(2)) / 4.0).sqrt();
+        assert!((rate - expected).abs() < 2e-3, "{rate} against {expected}");
+        // A yaw reference means something controls the yaw: no drift to read.
+        log.set(Column::RefYaw, vec![0.0; n]);
+        assert_eq!(statistics(&log, 0.01).unwrap().yaw_free_rate_dps, None);
     }
 
     #[test]
