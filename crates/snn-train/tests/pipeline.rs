@@ -170,13 +170,12 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                 assert_eq!(metrics.lines().count(), 1 + 3, "{name} {network}");
                 let resolved = snn_train::config::TrainConfig::load(&dir.join(format!("{network}.toml")), &[]).unwrap();
                 let device = resolved.config.backend.device(false);
-                let weights = |path: &Path| {
-                    let model = snn_train::train::load_weights(path, &resolved, &device).unwrap();
+                let flat = |model: snn_train::model::Network| {
                     model.parameters().into_iter().flat_map(|(_, values)| values).collect::<Vec<f32>>()
                 };
+                let weights = |path: &Path| flat(snn_train::train::load_weights(path, &resolved, &device).unwrap());
                 let (data, targets) = (resolved.config.data.inputs.len(), resolved.config.data.targets.len());
-                let initial = resolved.config.model.init(data, targets, resolved.config.seed, &device);
-                let initial: Vec<f32> = initial.parameters().into_iter().flat_map(|(_, values)| values).collect();
+                let initial = flat(resolved.config.model.init(data, targets, resolved.config.seed, &device));
                 let fold_weights = weights(&fold.join("train").join(network).join("best.bin"));
                 let base_weights = weights(&run.join("train").join(network).join("best.bin"));
                 let distance = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f32>().sqrt();
