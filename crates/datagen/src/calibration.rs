@@ -5,8 +5,9 @@
 //! peak-to-peak per wingbeat, and its frequency, the spectral peak between 1.5 and 6 Hz);
 //! and the offset-to-attitude response (slope of 1 s averages of the slow pitch against the
 //! pitch offset, and of 0.5 s averages of the yaw rate 0.3 s later against the yaw offset);
-//! the yaw rate the robot settles into when nothing controls its yaw (its drift); and the IMU's spectral statistics (`crate::spectral`) over the contiguous runs of
-//! flapping rows, with the undulation frequency as the wingbeat fundamental.
+//! the yaw rate the robot settles into when nothing controls its yaw (its drift); and the
+//! IMU's spectral statistics (`crate::spectral`) over the contiguous runs of flapping rows,
+//! with the undulation frequency as the wingbeat fundamental.
 
 use crate::log::{Column, FlightLog};
 use crate::spectral::{SpectralStatistics, contiguous_runs};
@@ -22,8 +23,8 @@ pub struct Statistics {
     pub pitch_offset_gain: Option<f64>,
     pub yaw_offset_gain_dps_per_deg: Option<f64>,
     /// Where the flight has no yaw reference (yaw free): the RMS over its 5 s windows of
-    /// flapping rows of the window's mean yaw rate, deg/s — the drift the wings' asymmetry
-    /// turns the robot at, which the estimator must follow.
+    /// flapping rows of the window's mean yaw rate, deg/s — the drift the robot turns at,
+    /// which the estimator must follow.
     pub yaw_free_rate_dps: Option<f64>,
     /// Tracking RMSE: slow pitch against its reference, yaw against its reference, deg.
     pub pitch_tracking_rmse_deg: Option<f64>,
