@@ -86,6 +86,10 @@ pub struct TrainConfig {
     /// A second phase after `epochs` (off when absent).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fine_tune: Option<FineTuneConfig>,
+    /// Only the readout trains; the hidden layers keep their starting weights (a fine-tune
+    /// from a trained network that must not move what its hidden layers compute).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub readout_only: bool,
 }
 
 /// `[fine_tune]`: after `epochs`, training goes on from the best epoch's weights (with a fresh

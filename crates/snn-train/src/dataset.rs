@@ -12,6 +12,7 @@
 //! into windows of `window_steps` every `stride_steps`; the last window of a flight ends at
 //! its end, so every row is seen.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use datagen::dataset::{Manifest, Split};
@@ -57,6 +58,10 @@ pub struct DatasetSource {
     pub window_steps: Option<usize>,
     #[serde(default)]
     pub stride_steps: Option<usize>,
+    /// Loss weight of chosen target channels on this dataset's windows, by channel name
+    /// (the others 1; 0 leaves a channel out, e.g. a label this data should not teach).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub target_weights: BTreeMap<String, f32>,
 }
 
 /// A dataset of a config, its path resolved.
@@ -67,10 +72,25 @@ pub struct ResolvedDataset {
     pub weight: f32,
     pub window_steps: usize,
     pub stride_steps: usize,
+    /// Loss weight of each target channel on its windows (see [`DatasetSource::target_weights`]).
+    pub target_weight: Vec<f32>,
+    /// Targets taken from another network's outputs on these flights instead of their labels.
+    pub teacher: Option<Teacher>,
     /// The config keys that name it (`data.dataset` or `data.extra_datasets[i]`) and set its window
     /// length, for errors.
     pub key: String,
     pub window_key: String,
+}
+
+/// Distillation: on a dataset's flights, chosen targets are a trained network's own outputs
+/// (a network of the config's architecture), so that training on these flights keeps what
+/// that network does on them for those channels while the others learn the labels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Teacher {
+    /// The network's checkpoint.
+    pub checkpoint: PathBuf,
+    /// Per target channel: taken from the network.
+    pub targets: Vec<bool>,
 }
 
 /// A channel the loader can produce.
@@ -147,6 +167,8 @@ pub struct WindowSet {
     pub window_steps: usize,
     pub input_channels: usize,
     pub target_channels: usize,
+    /// Loss weight of each target channel (the dataset's).
+    pub target_weight: Vec<f32>,
     /// Flights of the split that give no window, and why.
     pub skipped: Vec<(String, Unused)>,
 }
@@ -235,6 +257,7 @@ impl DataConfig {
             name: None,
             window_steps: None,
             stride_steps: None,
+            target_weights: BTreeMap::new(),
         };
         let sources: Vec<(String, DatasetSource)> = std::iter::once(("data.dataset".to_owned(), primary))
             .chain(
@@ -268,17 +291,42 @@ impl DataConfig {
                     format!("{name:?} names another dataset of this config; give each a distinct name"),
                 ));
             }
+            let target_weight = self
+                .target_weight(&source.target_weights)
+                .map_err(|(suffix, what)| Error::key(config_path, format!("{key}.{suffix}"), what))?;
             resolved.push(ResolvedDataset {
                 name,
                 path: folder.join(&source.path),
                 weight: source.weight,
                 window_steps,
                 stride_steps,
+                target_weight,
+                teacher: None,
                 key,
                 window_key,
             });
         }
         Ok(resolved)
+    }
+
+    /// One loss weight per target channel from weights by channel name (the others 1), or the
+    /// key at fault (`target_weights.<name>`) and what it must be.
+    pub fn target_weight(&self, by_name: &BTreeMap<String, f32>) -> std::result::Result<Vec<f32>, (String, String)> {
+        for (name, weight) in by_name {
+            if !self.targets.contains(name) {
+                let what = format!("names no channel of data.targets ({})", self.targets.join(", "));
+                return Err((format!("target_weights.{name}"), what));
+            }
+            if !(weight.is_finite() && *weight >= 0.0) {
+                return Err((format!("target_weights.{name}"), "must be finite and ≥ 0".to_owned()));
+            }
+        }
+        let weight: Vec<f32> = self.targets.iter().map(|name| by_name.get(name).copied().unwrap_or(1.0)).collect();
+        if weight.iter().all(|w| *w == 0.0) {
+            let what = "leaves every target at weight 0: the dataset would teach nothing";
+            return Err(("target_weights".to_owned(), what.to_owned()));
+        }
+        Ok(weight)
     }
 
     /// Loads one split of `dataset`.
@@ -302,6 +350,7 @@ impl DataConfig {
             window_steps: dataset.window_steps,
             input_channels: inputs.len(),
             target_channels: targets.len(),
+            target_weight: dataset.target_weight.clone(),
             skipped: Vec::new(),
         };
         for entry in manifest.flights.iter().filter(|f| f.split == split) {
@@ -366,6 +415,11 @@ impl WindowSet {
         self.sequences.push(sequence);
     }
 
+    /// The channel weights of its loss, `None` where all are 1.
+    pub fn loss_weight(&self) -> Option<&[f32]> {
+        Some(self.target_weight.as_slice()).filter(|w| w.iter().any(|w| *w != 1.0))
+    }
+
     /// The windows at `indices`, stacked.
     pub fn batch(&self, indices: &[usize]) -> Batch {
         let (t, ci, co) = (self.window_steps, self.input_channels, self.target_channels);
@@ -397,6 +451,7 @@ mod tests {
             window_steps: 4,
             input_channels: 1,
             target_channels: 1,
+            target_weight: vec![1.0],
             skipped: Vec::new(),
         };
         let sequence = |steps: usize| Sequence {

@@ -65,20 +65,34 @@ pub fn pearson(prediction: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
 impl LossConfig {
     /// The training loss of a prediction against its target, `[batch, steps, channels]`.
     pub fn loss(&self, prediction: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
+        self.weighted_loss(prediction, target, None)
+    }
+
+    /// [`LossConfig::loss`] with the Huber and integral terms of each channel weighted by
+    /// `channel_weight` (one per channel; `None`: all 1). The mean stays over every element,
+    /// so a channel at 0 is left out and the others keep their scale.
+    pub fn weighted_loss(&self, prediction: Tensor<3>, target: Tensor<3>, channel_weight: Option<&[f32]>) -> Tensor<1> {
         let steps = prediction.dims()[1];
         let skip = self.warmup_steps.min(steps.saturating_sub(1));
         let (p, t) = (prediction.narrow(1, skip, steps - skip), target.narrow(1, skip, steps - skip));
         let error = p.clone() - t.clone();
-        let mut total = huber(error.clone(), self.huber_delta);
+        let [batch, scored, channels] = error.dims();
+        let per_channel = |weights: &[f32]| {
+            Tensor::<3>::from_data(burn::tensor::TensorData::new(weights.to_vec(), [1, 1, channels]), &error.device())
+        };
+        let elements = huber_elements(error.clone(), self.huber_delta);
+        let mut total = match channel_weight {
+            Some(w) => (elements * per_channel(w)).mean(),
+            None => elements.mean(),
+        };
         if let Some(integral) = self.integral.as_ref().filter(|i| i.weight.iter().any(|w| *w > 0.0)) {
-            let [batch, scored, channels] = error.dims();
-            let running = error.cumsum(1).mul_scalar(integral.step_s);
-            let per_channel = huber_elements(running, self.huber_delta).sum_dim(1).sum_dim(0);
-            let weight = Tensor::<3>::from_data(
-                burn::tensor::TensorData::new(integral.weight.clone(), [1, 1, channels]),
-                &per_channel.device(),
-            );
-            total = total + (per_channel * weight).sum().div_scalar((batch * scored) as f32);
+            let running = error.clone().cumsum(1).mul_scalar(integral.step_s);
+            let sums = huber_elements(running, self.huber_delta).sum_dim(1).sum_dim(0);
+            let weight: Vec<f32> = match channel_weight {
+                Some(w) => integral.weight.iter().zip(w).map(|(a, b)| a * b).collect(),
+                None => integral.weight.clone(),
+            };
+            total = total + (sums * per_channel(&weight)).sum().div_scalar((batch * scored) as f32);
         }
         if self.pearson_weight == 0.0 {
             return total;
@@ -258,8 +272,14 @@ mod tests {
         // Channel 0's running integral 2·(0.5, 1, −0.5) = 1, 2, −1 → Huber 0.5, 1.5, 0.5,
         // over 3 steps: 2.5 / 3, weighted 2.
         let expected = 2.75 / 6.0 + 2.0 * 2.5 / 3.0;
-        let loss = config.loss(p, t).into_scalar::<f32>();
+        let loss = config.loss(p.clone(), t.clone()).into_scalar::<f32>();
         assert!((loss - expected).abs() < 1e-5, "{loss} against {expected}");
+        // Channel weights 0.5 and 0: channel 0's Huber 0.125 + 0.125 + 1 halved, over the same
+        // 6 elements, and its integral term halved; channel 1 gone.
+        let weighted = config.weighted_loss(p.clone(), t.clone(), Some(&[0.5, 0.0])).into_scalar::<f32>();
+        let expected = 0.5 * 1.25 / 6.0 + 0.5 * 2.0 * 2.5 / 3.0;
+        assert!((weighted - expected).abs() < 1e-5, "{weighted} against {expected}");
+        assert_eq!(config.weighted_loss(p.clone(), t.clone(), Some(&[1.0, 1.0])).into_scalar::<f32>(), loss);
         let integral = config.integral.unwrap();
         assert_eq!(integral.validate(2, "loss.integral"), Ok(()));
         assert_eq!(integral.validate(3, "loss.integral").unwrap_err().0, "loss.integral.weight");

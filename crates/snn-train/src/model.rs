@@ -254,6 +254,12 @@ impl ReluLayer {
 }
 
 impl Network {
+    /// The network with its hidden layers out of the gradient (only the readout trains).
+    pub fn hidden_frozen(mut self) -> Self {
+        self.layers = self.layers.into_iter().map(Module::no_grad).collect();
+        self
+    }
+
     /// Outputs `[batch, steps, outputs]` (scaled units) of inputs `[batch, steps, inputs]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         self.forward_with(x, Loop::Fused).output

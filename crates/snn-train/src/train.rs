@@ -161,7 +161,7 @@ pub fn evaluate(resolved: &Resolved, model: &Network, set: &WindowSet, device: &
             *count += layer.dims().iter().product::<usize>();
         }
         let prediction = forward.output;
-        loss_sum += f64::from(c.loss.loss(prediction.clone(), y).into_scalar::<f32>());
+        loss_sum += f64::from(c.loss.weighted_loss(prediction.clone(), y, set.loss_weight()).into_scalar::<f32>());
         batches += 1;
         let p = to_host(prediction);
         for b in 0..batch.batch {
@@ -253,6 +253,7 @@ pub fn evaluate_flights(
             window_steps: sequence.steps,
             input_channels: inputs.len(),
             target_channels: targets.len(),
+            target_weight: vec![1.0; targets.len()],
             sequences: vec![sequence],
             skipped: Vec::new(),
         };
@@ -318,6 +319,23 @@ fn load_checkpoint(path: &Path, resolved: &Resolved, template: Network) -> Resul
         .from_bytes(burn::tensor::Bytes::from_bytes_vec(blocks[2].clone()))
         .map_err(|e| Error::file(path, format!("bad optimiser record: {e:?}")))?;
     Ok(Checkpoint { state, model, optim })
+}
+
+/// Replaces the `taught` target channels of every flight of `set` by `teacher`'s outputs
+/// over the whole flight (scaled, as the targets are).
+pub fn teach(teacher: &Network, taught: &[bool], set: &mut WindowSet, device: &Device) {
+    let (inputs, targets) = (set.input_channels, set.target_channels);
+    for sequence in &mut set.sequences {
+        let x = Tensor::<3>::from_data(TensorData::new(sequence.inputs.clone(), [1, sequence.steps, inputs]), device);
+        let output = to_host(teacher.forward_with(x, Loop::Fused).output);
+        for (row, predicted) in sequence.targets.chunks_mut(targets).zip(output.chunks(targets)) {
+            for ((target, value), taught) in row.iter_mut().zip(predicted).zip(taught) {
+                if *taught {
+                    *target = *value;
+                }
+            }
+        }
+    }
 }
 
 /// Loads the weights of a checkpoint file into a freshly built network (for evaluation
@@ -397,8 +415,15 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
     let mut train_sets = Vec::with_capacity(resolved.datasets.len());
     let mut validation_sets = Vec::with_capacity(resolved.datasets.len());
     for dataset in &resolved.datasets {
-        let train_set = c.data.load(&resolved.path, dataset, Split::Train)?;
-        let validation_set = c.data.load(&resolved.path, dataset, Split::Validation)?;
+        let mut train_set = c.data.load(&resolved.path, dataset, Split::Train)?;
+        let mut validation_set = c.data.load(&resolved.path, dataset, Split::Validation)?;
+        if let Some(teacher) = &dataset.teacher {
+            let device = c.backend.device(false);
+            let network = load_weights(&teacher.checkpoint, resolved, &device)?;
+            for set in [&mut train_set, &mut validation_set] {
+                teach(&network, &teacher.targets, set, &device);
+            }
+        }
         for (set, split) in [(&train_set, "training"), (&validation_set, "validation")] {
             // One line per reason, naming every flight it leaves out.
             let mut reasons: Vec<(String, Vec<&str>)> = Vec::new();
@@ -475,6 +500,8 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         (fresh, optimizer(resolved), state)
     };
 
+    let freeze = |model: Network| if c.readout_only { model.hidden_frozen() } else { model };
+    model = freeze(model);
     // The fine-tune phase: the same run with its loss and learning rate.
     let fine_tune = c.fine_tune.as_ref().filter(|f| f.epochs > 0);
     let mut tuned = resolved.clone();
@@ -487,7 +514,7 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         let phase = if epoch < c.epochs { resolved } else { &tuned };
         if epoch == c.epochs {
             // From the first phase's best weights, with a fresh optimiser; its best is this phase's.
-            model = load_weights(&run_dir.join(BEST), resolved, &device)?;
+            model = freeze(load_weights(&run_dir.join(BEST), resolved, &device)?);
             optim = optimizer(resolved);
             state.best_validation_loss = f64::INFINITY;
         }
@@ -505,7 +532,7 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
             let batch = train_sets[*dataset].batch(chunk);
             let (x, y) = batch_tensors(&batch, inputs, outputs, &device);
             let forward = model.forward_with(x, Loop::Fused);
-            let mut loss = c.loss.loss(forward.output, y);
+            let mut loss = c.loss.weighted_loss(forward.output, y, train_sets[*dataset].loss_weight());
             if let Some(penalty) = c.sparsity.penalty(&forward.hidden) {
                 loss = loss + penalty;
             }
@@ -643,6 +670,7 @@ mod tests {
             window_steps: 1,
             input_channels: 1,
             target_channels: 1,
+            target_weight: vec![1.0],
             skipped: Vec::new(),
         }
     }
@@ -676,5 +704,51 @@ mod tests {
         // Deterministic per (seed, epoch).
         assert_eq!(batches, epoch_batches(&[(1.0, &a), (2.5, &b)], 3, 7, 0));
         assert_ne!(batches, epoch_batches(&[(1.0, &a), (2.5, &b)], 3, 7, 1));
+    }
+
+    #[test]
+    fn a_teacher_replaces_only_its_channels_with_its_outputs_over_each_flight() {
+        use crate::dataset::Sequence;
+        use crate::model::{NetworkConfig, NeuronKind};
+        use crate::neuron::SpikeFunction;
+        let device = Device::flex();
+        let config = NetworkConfig {
+            neuron: NeuronKind::Spiking,
+            hidden: vec![8],
+            recurrent: vec![true],
+            surrogate_slope: 30.0,
+            leak_init: [1.5, 0.5],
+            threshold_init: 0.5,
+        };
+        let teacher = config.init(2, 2, 3, &device);
+        let sequence = |steps: usize, offset: f32| Sequence {
+            name: String::new(),
+            inputs: (0..steps * 2).map(|k| (k as f32 * 0.37 + offset).sin()).collect(),
+            targets: (0..steps * 2).map(|k| 100.0 + k as f32).collect(),
+            steps,
+        };
+        let mut set = WindowSet {
+            sequences: vec![sequence(40, 0.0), sequence(25, 1.0)],
+            windows: vec![(0, 0), (1, 0)],
+            window_steps: 20,
+            input_channels: 2,
+            target_channels: 2,
+            target_weight: vec![1.0, 1.0],
+            skipped: Vec::new(),
+        };
+        let labels = set.clone();
+        teach(&teacher, &[false, true], &mut set, &device);
+        for (taught, labelled) in set.sequences.iter().zip(&labels.sequences) {
+            // Independently: the op-by-op forward of the flight alone.
+            let x = Tensor::<3>::from_data(TensorData::new(labelled.inputs.clone(), [1, labelled.steps, 2]), &device);
+            let reference =
+                to_host(teacher.forward_with(x, Loop::Reference(SpikeFunction::Surrogate { slope: 30.0 })).output);
+            for k in 0..labelled.steps {
+                assert_eq!(taught.targets[2 * k], labelled.targets[2 * k], "a label not taught is kept");
+                let (got, expected) = (taught.targets[2 * k + 1], reference[2 * k + 1]);
+                assert!((got - expected).abs() <= 1e-5 * (1.0 + expected.abs()), "step {k}: {got} against {expected}");
+            }
+            assert!(taught.targets.iter().skip(1).step_by(2).any(|v| *v != 0.0), "the teacher's outputs are not all 0");
+        }
     }
 }

@@ -165,25 +165,24 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                 let header = metrics.lines().next().unwrap();
                 assert!(header.contains("val_loss@synthetic"), "{name} {network}");
                 assert_eq!(header.contains("val_loss@real"), !expected.is_empty(), "{name} {network}: {header}");
-                // The warm start's 2 + 1 epochs, from the simulation-only network's best weights:
-                // 3 epochs of a few batches leave it far nearer those than its seed's initial ones.
+                // The warm start's 2 + 1 epochs, from the simulation-only network's best weights,
+                // of the readout only (pipeline.toml's `readout_only`): the hidden layers are the
+                // simulation-only network's, bit for bit, and the readout trained.
                 assert_eq!(metrics.lines().count(), 1 + 3, "{name} {network}");
                 let resolved = snn_train::config::TrainConfig::load(&dir.join(format!("{network}.toml")), &[]).unwrap();
                 let device = resolved.config.backend.device(false);
-                let flat = |model: snn_train::model::Network| {
-                    model.parameters().into_iter().flat_map(|(_, values)| values).collect::<Vec<f32>>()
-                };
-                let weights = |path: &Path| flat(snn_train::train::load_weights(path, &resolved, &device).unwrap());
-                let (data, targets) = (resolved.config.data.inputs.len(), resolved.config.data.targets.len());
-                let initial = flat(resolved.config.model.init(data, targets, resolved.config.seed, &device));
+                let weights =
+                    |path: &Path| snn_train::train::load_weights(path, &resolved, &device).unwrap().parameters();
                 let fold_weights = weights(&fold.join("train").join(network).join("best.bin"));
                 let base_weights = weights(&run.join("train").join(network).join("best.bin"));
-                let distance = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f32>().sqrt();
-                let (to_base, to_initial) = (distance(&fold_weights, &base_weights), distance(&fold_weights, &initial));
-                assert!(
-                    to_base < 0.5 * to_initial,
-                    "{name} {network}: {to_base} from the base, {to_initial} from the seed's"
-                );
+                assert_eq!(fold_weights.len(), base_weights.len());
+                for ((parameter, fold_values), (_, base_values)) in fold_weights.iter().zip(&base_weights) {
+                    if parameter.starts_with("readout") {
+                        assert_ne!(fold_values, base_values, "{name} {network}: the readout trains");
+                    } else {
+                        assert_eq!(fold_values, base_values, "{name} {network}: {parameter} moved");
+                    }
+                }
             }
             for cascade in ["snn-pitch", "ann-pitch"] {
                 Deployed::load(cascade, &fold.join(format!("{cascade}.snn"))).unwrap();
@@ -387,6 +386,24 @@ fn bad_pipeline_configs_are_refused_naming_the_key() {
     refused(&["real_training.validation_tail_s=-1.0"], "real_training.validation_tail_s");
     refused(&["real_training.warm_start.epochs=0"], "key `real_training.warm_start.epochs`: must be ≥ 1");
     refused(&["real_training.warm_start.learning_rate_scale=0.0"], "real_training.warm_start.learning_rate_scale");
+    refused(
+        &["real_training.target_weights.yaw_deg=0.0"],
+        "key `real_training.target_weights.yaw_deg`: names no target of the estimators",
+    );
+    refused(
+        &["real_training.teacher_targets=[\"yaw_rate_slow_dps\", \"yaw_deg\"]"],
+        "key `real_training.teacher_targets[1]`: names no target of the estimators",
+    );
+    refused(
+        &["real_training.target_weights.pitch_deg=-1.0"],
+        "key `real_training.target_weights.pitch_deg`: must be finite and ≥ 0",
+    );
+    refused(
+        &[
+            "real_training.target_weights={ roll_deg = 0.0, pitch_deg = 0.0, yaw_rate_slow_dps = 0.0, yaw_rate_target_dps = 0.0 }",
+        ],
+        "key `real_training.target_weights`: leaves every target at weight 0",
+    );
     // A tail shorter than a real window (1000 rows, 10 s) is refused before any work.
     let overrides = vec!["real_training.validation_tail_s=5.0".to_owned()];
     let loaded = LoadedPipeline::load(&config, &overrides).unwrap();

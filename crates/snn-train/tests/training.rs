@@ -86,6 +86,29 @@ fn same_config_and_seed_give_bit_identical_weights() {
 }
 
 #[test]
+fn readout_only_training_leaves_the_hidden_layers_as_they_started() {
+    let dir = scratch("readout-only");
+    // est-quick: two epochs, then one of fine-tuning from the best (a reload of the weights).
+    let path = config(&dir, "readout_only = true");
+    let output = snn_train(&["--config", &path.to_string_lossy()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let resolved = TrainConfig::load(&path, &[]).unwrap();
+    let c = &resolved.config;
+    let start = c.model.init(c.data.inputs.len(), c.data.targets.len(), c.seed, &c.backend.device(false));
+    let bits = |values: Vec<f32>| values.into_iter().map(f32::to_bits).collect::<Vec<u32>>();
+    let start: Vec<(String, Vec<u32>)> = start.parameters().into_iter().map(|(n, v)| (n, bits(v))).collect();
+    let trained = weights(&path, &checkpoint_paths(&dir.join("run")).0);
+    assert_eq!(trained.len(), start.len());
+    for ((name, trained), (_, started)) in trained.iter().zip(&start) {
+        if name.starts_with("readout") {
+            assert_ne!(trained, started, "{name}: the readout trains");
+        } else {
+            assert_eq!(trained, started, "{name}: a hidden layer's parameter moved");
+        }
+    }
+}
+
+#[test]
 fn a_killed_run_resumes_to_the_same_weights() {
     let dir = scratch("resume");
     let extra = "epochs = 6\nbatch_size = 2";
@@ -293,7 +316,10 @@ fn several_datasets_are_sampled_by_weight_and_validated_each() {
     let data = quick_dataset().to_string_lossy().into_owned();
     let path = config_with_extra(
         &dir,
-        &format!("[{{ path = {data:?}, weight = 0.5, name = \"copy\", window_steps = 300, stride_steps = 300 }}]"),
+        &format!(
+            "[{{ path = {data:?}, weight = 0.5, name = \"copy\", window_steps = 300, stride_steps = 300 }}, \
+             {{ path = {data:?}, weight = 0.5, name = \"no-yaw\", target_weights = {{ yaw_rate_slow_dps = 0.0 }} }}]"
+        ),
     );
     let output = snn_train(&["--config", &path.to_string_lossy(), "--set", "epochs=1"]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
@@ -308,10 +334,15 @@ fn several_datasets_are_sampled_by_weight_and_validated_each() {
         assert!(at(&format!("val_rmse_{target}@copy")).is_finite());
     }
     // The validation loss is the sampling-weighted mean of the datasets' losses.
-    let combined = (at(&format!("val_loss@{primary}")) + 0.5 * at("val_loss@copy")) / 1.5;
+    let combined = (at(&format!("val_loss@{primary}")) + 0.5 * at("val_loss@copy") + 0.5 * at("val_loss@no-yaw")) / 2.0;
     assert!((at("val_loss") - combined).abs() <= 1e-9 * combined.abs(), "{} vs {combined}", at("val_loss"));
     // Shorter windows over the same flights score differently: the two are not one figure.
     assert_ne!(at(&format!("val_loss@{primary}")), at("val_loss@copy"));
+    // The same windows with the yaw rate out of the loss: the same errors, a smaller loss.
+    for target in ["roll_deg", "pitch_deg", "yaw_rate_slow_dps"] {
+        assert_eq!(at(&format!("val_rmse_{target}@{primary}")), at(&format!("val_rmse_{target}@no-yaw")));
+    }
+    assert!(at("val_loss@no-yaw") < at(&format!("val_loss@{primary}")));
 }
 
 #[test]
@@ -335,6 +366,20 @@ fn bad_dataset_lists_are_refused_naming_the_key() {
         (
             format!("[{{ path = {data:?}, weight = 1.0, name = \"b\", window_steps = 50 }}]"),
             "key `loss.warmup_steps`: must be shorter than the windows of data.extra_datasets[0]".to_owned(),
+        ),
+        (
+            format!("[{{ path = {data:?}, weight = 1.0, name = \"b\", target_weights = {{ yaw_deg = 0.0 }} }}]"),
+            "key `data.extra_datasets[0].target_weights.yaw_deg`: names no channel of data.targets".to_owned(),
+        ),
+        (
+            format!("[{{ path = {data:?}, weight = 1.0, name = \"b\", target_weights = {{ roll_deg = -1.0 }} }}]"),
+            "key `data.extra_datasets[0].target_weights.roll_deg`: must be finite and ≥ 0".to_owned(),
+        ),
+        (
+            format!(
+                "[{{ path = {data:?}, weight = 1.0, name = \"b\", target_weights = {{ roll_deg = 0.0, pitch_deg = 0.0, yaw_rate_slow_dps = 0.0 }} }}]"
+            ),
+            "key `data.extra_datasets[0].target_weights`: leaves every target at weight 0".to_owned(),
         ),
         (
             "[{ path = \"/nonexistent/real\", weight = 1.0 }]".to_owned(),

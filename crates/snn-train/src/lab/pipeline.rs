@@ -10,6 +10,7 @@
 //! the same inputs (dataset generation and training resume from what they had written), and
 //! redoes from scratch one whose inputs changed, with everything downstream of it.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -22,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::config::{Resolved, TrainConfig};
-use crate::dataset::ResolvedDataset;
+use crate::dataset::{ResolvedDataset, Teacher};
 use crate::deployment::Deployed;
 use crate::error::{Error, Result};
 use crate::export::{ExportOptions, PARITY_STEPS, PruneAt};
@@ -85,6 +86,16 @@ pub struct ExportSettings {
 pub struct RealTraining {
     /// Sampling weight of the real flights' windows (the synthetic dataset's is 1).
     pub weight: f32,
+    /// Loss weight of chosen target channels on the real windows, by channel name (the others
+    /// 1), as a dataset's `target_weights`; each name a target of at least one of the folds'
+    /// estimators, and applied to those that have it.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub target_weights: BTreeMap<String, f32>,
+    /// Targets that the real windows take from the simulation-only estimator's own outputs
+    /// instead of the logs' labels (distillation: the fold keeps what the simulator taught it
+    /// there); names as in `target_weights`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub teacher_targets: Vec<String>,
     /// Window length and stride over the real flights, steps.
     pub window_steps: usize,
     pub stride_steps: usize,
@@ -106,6 +117,52 @@ pub struct RealTraining {
     pub warm_start: Option<WarmStart>,
 }
 
+impl RealTraining {
+    /// The loss weight of each of `estimator`'s targets on the real windows: the weights of
+    /// `target_weights` that name one of its targets (estimators may name their yaw rates
+    /// differently), the others 1. `path`: this pipeline's file, for errors.
+    fn target_weight(&self, path: &Path, estimator: &Resolved) -> Result<Vec<f32>> {
+        let data = &estimator.config.data;
+        let own: BTreeMap<String, f32> = self
+            .target_weights
+            .iter()
+            .filter(|(name, _)| data.targets.contains(name))
+            .map(|(n, w)| (n.clone(), *w))
+            .collect();
+        data.target_weight(&own).map_err(|(suffix, what)| {
+            Error::key(path, format!("real_training.{suffix}"), format!("{what} of {}", estimator.path.display()))
+        })
+    }
+
+    /// How the folds retrain, as a parenthesis for the report (empty: from scratch, every
+    /// weight, the logs' labels).
+    fn describe(&self) -> String {
+        let mut parts: Vec<String> = Vec::new();
+        if let Some(warm) = self.warm_start {
+            let what = if warm.readout_only { "their readouts only" } else { "every weight" };
+            parts.push(format!(
+                "from the simulation-only networks, {what}, {} + {} epochs",
+                warm.epochs, warm.fine_tune_epochs
+            ));
+        }
+        if !self.teacher_targets.is_empty() {
+            parts.push(format!(
+                "{} of the real flights taught by the simulation-only network",
+                self.teacher_targets.join(" / ")
+            ));
+        }
+        if parts.is_empty() { String::new() } else { format!(" ({})", parts.join("; ")) }
+    }
+
+    /// The simulation-only `estimator` as the teacher of its `teacher_targets`, if it has any.
+    fn teacher(&self, estimator: &Resolved) -> Option<Teacher> {
+        let targets: Vec<bool> =
+            estimator.config.data.targets.iter().map(|t| self.teacher_targets.contains(t)).collect();
+        let checkpoint = crate::train::checkpoint_path(&estimator.run_dir, Which::Best);
+        targets.contains(&true).then_some(Teacher { checkpoint, targets })
+    }
+}
+
 /// `[real_training.warm_start]`: the folds' schedule from the simulation-only weights.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -117,6 +174,10 @@ pub struct WarmStart {
     /// Both phases' learning rates are the config's times this.
     #[serde(default = "one")]
     pub learning_rate_scale: f64,
+    /// Only the readouts train (the training config's `readout_only`): the hidden layers
+    /// stay the simulation-only networks'.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub readout_only: bool,
 }
 
 fn one() -> f64 {
@@ -345,6 +406,20 @@ impl LoadedPipeline {
                 let message = format!("{} is not a dataset config file", synthetic.display());
                 return Err(Error::key(path, "real_training.synthetic", message));
             }
+            // Checked here against the estimators the folds retrain, before any work starts.
+            let mut targets: Vec<String> = Vec::new();
+            for (_, network) in networks.iter().filter(|(k, _)| matches!(*k, "estimator" | "ann_estimator")) {
+                let estimator = TrainConfig::load(network, &config.training_overrides)?;
+                r.target_weight(path, &estimator)?;
+                targets.extend(estimator.config.data.targets);
+            }
+            let what = || format!("names no target of the estimators ({})", targets.join(", "));
+            if let Some(name) = r.target_weights.keys().find(|name| !targets.contains(name)) {
+                return Err(Error::key(path, format!("real_training.target_weights.{name}"), what()));
+            }
+            if let Some(i) = r.teacher_targets.iter().position(|name| !targets.contains(name)) {
+                return Err(Error::key(path, format!("real_training.teacher_targets[{i}]"), what()));
+            }
         }
         let real_logs = config.real_logs.as_ref().map(|r| folder.join(r));
         if let Some(real) = &real_logs
@@ -466,6 +541,8 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
             weight: 1.0,
             window_steps: data.window_steps,
             stride_steps: data.stride_steps,
+            target_weight: vec![1.0; data.targets.len()],
+            teacher: None,
             key: "data.dataset".to_owned(),
             window_key: "data.window_steps".to_owned(),
         }];
@@ -586,6 +663,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 if let Some(warm) = real_training.warm_start {
                     resolved.config.epochs = warm.epochs;
                     resolved.config.optimizer.learning_rate *= warm.learning_rate_scale;
+                    resolved.config.readout_only = warm.readout_only;
                     if let Some(fine_tune) = &mut resolved.config.fine_tune {
                         fine_tune.epochs = warm.fine_tune_epochs;
                         fine_tune.learning_rate *= warm.learning_rate_scale;
@@ -594,12 +672,15 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 if let Some((_, synthetic_dir)) = synthetic {
                     resolved.datasets[0].path = synthetic_dir.clone();
                 }
+                let target_weight = real_training.target_weight(&pipeline.path, &base.resolved)?;
                 resolved.datasets.push(ResolvedDataset {
                     name: "real".to_owned(),
                     path: dataset_dir.clone(),
                     weight: real_training.weight,
                     window_steps: real_training.window_steps,
                     stride_steps: real_training.stride_steps,
+                    target_weight,
+                    teacher: real_training.teacher(&base.resolved),
                     key: "real_training".to_owned(),
                     window_key: "real_training.window_steps".to_owned(),
                 });
@@ -674,7 +755,8 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 Ok((f.log.clone(), deployed))
             })
             .collect::<Result<_>>()?;
-        let real = RealEvaluation { logs: &real_logs, folds: &folds, unusable: &unusable };
+        let retraining = c.real_training.as_ref().map(RealTraining::describe).unwrap_or_default();
+        let real = RealEvaluation { logs: &real_logs, folds: &folds, unusable: &unusable, retraining };
         let report = evaluate(pipeline, &dataset_config, &data_dir, &deployed, &trained, &real, &artifacts_dir)?;
         crate::lab::report::write(&report_dir, &report, &stage_records, stack.sample_period_s(), &stack)
     })?;
@@ -720,9 +802,10 @@ fn real_table(
         })
         .collect();
     let mut table = real_log_table(&columns, &scored, stack, segments)?;
-    table.note.push_str(
-        " \"sim\": the pipeline's networks, trained on simulated flights only (the simulator was calibrated on real logs, these among them). \"real + sim\": estimators retrained on the synthetic flights plus every other real log (leave-one-log-out), with the same controllers; a log's cell is empty where no fold held it out.",
-    );
+    table.note.push_str(&format!(
+        " \"sim\": the pipeline's networks, trained on simulated flights only (the simulator was calibrated on real logs, these among them). \"real + sim\": estimators retrained{} on the synthetic flights plus every other real log (leave-one-log-out), with the same controllers; a log's cell is empty where no fold held it out.",
+        real.retraining
+    ));
     for (log, reason) in real.unusable {
         table.note.push_str(&format!(" {log} is not trained on: {reason}."));
     }
@@ -742,6 +825,8 @@ struct RealEvaluation<'a> {
     folds: &'a [(String, Vec<Deployed>)],
     /// Logs not trained on, and why.
     unusable: &'a [(String, String)],
+    /// How the folds retrain the estimators, for the table's note.
+    retraining: String,
 }
 
 /// Exports and parity-checks a cascade as a stage (its summary beside the artifact); returns
