@@ -3,6 +3,8 @@
 //! exactly the stages downstream of it. With `AIRPULSE_DIR` (set by `.ci/run`) the real
 //! logs are imported and evaluated too.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -175,14 +177,7 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                     |path: &Path| snn_train::train::load_weights(path, &resolved, &device).unwrap().parameters();
                 let fold_weights = weights(&fold.join("train").join(network).join("best.bin"));
                 let base_weights = weights(&run.join("train").join(network).join("best.bin"));
-                assert_eq!(fold_weights.len(), base_weights.len());
-                for ((parameter, fold_values), (_, base_values)) in fold_weights.iter().zip(&base_weights) {
-                    if parameter.starts_with("readout") {
-                        assert_ne!(fold_values, base_values, "{name} {network}: the readout trains");
-                    } else {
-                        assert_eq!(fold_values, base_values, "{name} {network}: {parameter} moved");
-                    }
-                }
+                common::assert_only_the_readout_moved(&fold_weights, &base_weights, &format!("{name} {network}"));
             }
             for cascade in ["snn-pitch", "ann-pitch"] {
                 Deployed::load(cascade, &fold.join(format!("{cascade}.snn"))).unwrap();

@@ -1,5 +1,7 @@
 //! Training runs: determinism, resume after `kill -9`, divergence, bad configs.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -98,14 +100,7 @@ fn readout_only_training_leaves_the_hidden_layers_as_they_started() {
     let bits = |values: Vec<f32>| values.into_iter().map(f32::to_bits).collect::<Vec<u32>>();
     let start: Vec<(String, Vec<u32>)> = start.parameters().into_iter().map(|(n, v)| (n, bits(v))).collect();
     let trained = weights(&path, &checkpoint_paths(&dir.join("run")).0);
-    assert_eq!(trained.len(), start.len());
-    for ((name, trained), (_, started)) in trained.iter().zip(&start) {
-        if name.starts_with("readout") {
-            assert_ne!(trained, started, "{name}: the readout trains");
-        } else {
-            assert_eq!(trained, started, "{name}: a hidden layer's parameter moved");
-        }
-    }
+    common::assert_only_the_readout_moved(&trained, &start, "readout_only");
 }
 
 #[test]
