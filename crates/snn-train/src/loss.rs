@@ -47,11 +47,6 @@ fn huber_elements<const D: usize>(error: Tensor<D>, delta: f32) -> Tensor<D> {
     inside.clone().powi_scalar(2).mul_scalar(0.5) + (magnitude - inside).mul_scalar(delta)
 }
 
-/// Mean elementwise Huber loss of `error`.
-pub fn huber<const D: usize>(error: Tensor<D>, delta: f32) -> Tensor<1> {
-    huber_elements(error, delta).mean()
-}
-
 /// Mean over windows and channels of the Pearson correlation over time of `[batch, steps,
 /// channels]` tensors.
 pub fn pearson(prediction: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
@@ -228,10 +223,10 @@ mod tests {
     fn huber_hand_computed() {
         // Errors 0.5, −2, 1 with δ = 1: 0.125, 1.5, 0.5 → mean 0.708333.
         let e = tensor(vec![0.5, -2.0, 1.0], [1, 3, 1]);
-        assert!((huber(e, 1.0).into_scalar::<f32>() - 0.708_333).abs() < 1e-6);
+        assert!((huber_elements(e, 1.0).mean().into_scalar::<f32>() - 0.708_333).abs() < 1e-6);
         // δ = 0.5: 0.125, 0.875, 0.375 → 0.458333.
         let e = tensor(vec![0.5, -2.0, 1.0], [1, 3, 1]);
-        assert!((huber(e, 0.5).into_scalar::<f32>() - 0.458_333).abs() < 1e-6);
+        assert!((huber_elements(e, 0.5).mean().into_scalar::<f32>() - 0.458_333).abs() < 1e-6);
     }
 
     #[test]
