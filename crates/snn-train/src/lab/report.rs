@@ -238,11 +238,24 @@ fn saturation(r: &ClosedLoop) -> String {
     format!("{} ({share:.1}%)", r.saturated_steps)
 }
 
+/// The tracking table of a run; with a heading column where the flights fly a yaw reference.
 fn tracking_markdown(title: &str, run: &ClosedLoopRun) -> String {
-    let mut text =
-        format!("#### {title}\n\n| Flyer | Tracking RMSE (°) | Steps with a servo at its limit |\n|---|---:|---:|\n");
+    let heading = run.results.iter().any(|r| r.heading_tracking.is_some());
+    let mut text = format!("#### {title}\n\n| Flyer | Tracking RMSE (°) |");
+    text.push_str(if heading {
+        " True-heading tracking RMSE (°) | Own yaw against the true heading (°) |"
+    } else {
+        ""
+    });
+    text.push_str(" Steps with a servo at its limit |\n|---|---:|");
+    text.push_str(if heading { "---:|---:|" } else { "" });
+    text.push_str("---:|\n");
     for r in &run.results {
-        let _ = writeln!(text, "| {} | {} | {} |", r.flyer, cell(r.tracking), saturation(r));
+        let _ = write!(text, "| {} | {} |", r.flyer, cell(r.tracking));
+        if heading {
+            let _ = write!(text, " {} | {} |", cell(r.heading_tracking), cell(r.yaw_against_heading));
+        }
+        let _ = writeln!(text, " {} |", saturation(r));
     }
     text
 }
@@ -276,7 +289,7 @@ pub fn markdown(report: &Report, stages: &[StageRecord], plots: &[&str]) -> Stri
     }
     text.push('\n');
     text.push_str(&table_markdown(&report.closed_loop.table));
-    text.push_str("\n## Closed loop against the baseline\n\nThe same reference profiles and disturbances flown by the baseline PID and by the exported cascades; tracking of the Madgwick estimate (RLS pitch, yaw) against the reference.\n\n");
+    text.push_str("\n## Closed loop against the baseline\n\nThe same reference profiles and disturbances flown by the baseline PID and by the exported cascades; tracking of the Madgwick estimate (RLS pitch, yaw) against the reference — the onboard estimate the paper's robot scores itself by, so the baseline, which flies on it, is scored without its estimation error — and, for yaw, of the true heading, which scores every flyer's estimate and control alike (neither has a heading reference: both yaws drift).\n\n");
     text.push_str(&tracking_markdown("Pitch steps (pitch-offset instances)", &report.closed_loop.pitch));
     if let Some(yaw) = &report.closed_loop.yaw {
         text.push('\n');

@@ -130,7 +130,13 @@ pub fn entries(scenario: &str, count: usize, duration_s: f32, frequency_hz: f32,
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ClosedLoop {
     pub flyer: String,
+    /// Tracking of the flyer's shadow Madgwick estimate (what the paper's robot can score).
     pub tracking: Option<Stat>,
+    /// Tracking of the true heading against the yaw reference (`None` where the flights
+    /// have no yaw reference).
+    pub heading_tracking: Option<Stat>,
+    /// The flyer's own yaw against the true heading (simulated flights).
+    pub yaw_against_heading: Option<Stat>,
     /// Flying steps with a servo at its limit, and all flying steps.
     pub saturated_steps: usize,
     pub flying_steps: usize,
@@ -169,7 +175,8 @@ pub fn closed_loop(
         for (i, entry) in entries.iter().enumerate() {
             let flown = fly(config, entry, flyer)?;
             let stack = flight_stack(config, entry);
-            scores.score(&[tracked], &flown.outputs, &flown.labelled, &stack, segments);
+            let heading = [tracked, Signal::HeadingTracking, Signal::YawAgainstHeading];
+            scores.score(&heading, &flown.outputs, &flown.labelled, &stack, segments);
             if matches!(flyer, Flyer::Network(_)) {
                 scores.score(instance, &flown.outputs, &flown.labelled, &stack, segments);
             }
@@ -183,6 +190,8 @@ pub fn closed_loop(
         run.results.push(ClosedLoop {
             flyer: name.to_owned(),
             tracking: scores.stat(tracked),
+            heading_tracking: scores.stat(Signal::HeadingTracking),
+            yaw_against_heading: scores.stat(Signal::YawAgainstHeading),
             saturated_steps: saturated,
             flying_steps: flying,
             flapping_hz: (!frequencies.is_empty()).then(|| frequencies.iter().sum::<f32>() / frequencies.len() as f32),

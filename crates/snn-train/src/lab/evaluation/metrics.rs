@@ -51,8 +51,14 @@ pub enum Signal {
     PitchRls,
     Roll,
     Yaw,
+    /// The flyer's own yaw (integrated yaw rate, or the baseline's Madgwick) against the
+    /// true heading (simulated flights).
+    YawAgainstHeading,
     PitchTracking,
     YawTracking,
+    /// The true heading (simulated flights) against the yaw reference: where the robot
+    /// actually pointed, whatever its own yaw estimate said.
+    HeadingTracking,
     PitchOffset,
     YawOffset,
 }
@@ -60,7 +66,9 @@ pub enum Signal {
 impl Signal {
     pub fn task(self) -> &'static str {
         match self {
-            Signal::PitchRaw | Signal::PitchRls | Signal::Roll | Signal::Yaw => "Estimation",
+            Signal::PitchRaw | Signal::PitchRls | Signal::Roll | Signal::Yaw | Signal::YawAgainstHeading => {
+                "Estimation"
+            }
             _ => "Control",
         }
     }
@@ -71,8 +79,10 @@ impl Signal {
             Signal::PitchRls => "Pitch (RLS-filtered)",
             Signal::Roll => "Roll",
             Signal::Yaw => "Yaw (from yaw rate)",
+            Signal::YawAgainstHeading => "Yaw against the true heading",
             Signal::PitchTracking => "Pitch tracking",
             Signal::YawTracking => "Yaw tracking",
+            Signal::HeadingTracking => "Heading tracking (true yaw)",
             Signal::PitchOffset => "Pitch offset",
             Signal::YawOffset => "Yaw offset",
         }
@@ -137,12 +147,9 @@ pub fn errors(signal: Signal, outputs: &Outputs, log: &FlightLog, stack: &StackC
         Signal::PitchRls => {
             Some(difference(&rls_pitch(stack, &estimated(1), &gaps), &rls_pitch(stack, column(Column::Pitch)?, &gaps)))
         }
-        Signal::Yaw => {
-            // Both yaws relative to the first row: the reconstructed yaw starts from 0.
-            let (estimate, reference) = (estimated(2), column(Column::Yaw)?);
-            let (e0, r0) = (*estimate.first()?, *reference.first()?);
-            Some(estimate.iter().zip(reference).map(|(e, r)| wrap_deg((e - e0) - (r - r0))).collect())
-        }
+        // Both yaws relative to the first row: the reconstructed yaw starts from 0.
+        Signal::Yaw => relative_yaw(&estimated(2), column(Column::Yaw)?),
+        Signal::YawAgainstHeading => relative_yaw(&estimated(2), column(Column::TrueYaw)?),
         Signal::PitchOffset | Signal::YawOffset => {
             let wanted = if signal == Signal::PitchOffset { Column::OffsetPitch } else { Column::OffsetYaw };
             let offsets = outputs.offset(signal);
@@ -156,7 +163,21 @@ pub fn errors(signal: Signal, outputs: &Outputs, log: &FlightLog, stack: &StackC
         Signal::YawTracking => {
             Some(column(Column::Yaw)?.iter().zip(column(Column::RefYaw)?).map(|(y, r)| wrap_deg(y - r)).collect())
         }
+        Signal::HeadingTracking => {
+            // The reference is in the frame of the flyer's yaw estimate, which starts where
+            // the Madgwick yaw starts (both at rest before take-off): the true heading is
+            // moved there by its own first row.
+            let (truth, reference) = (column(Column::TrueYaw)?, column(Column::RefYaw)?);
+            let start = *column(Column::Yaw)?.first()? - *truth.first()?;
+            Some(truth.iter().zip(reference).map(|(t, r)| wrap_deg(t + start - r)).collect())
+        }
     }
+}
+
+/// `estimate − reference` of two yaws, each relative to its first row, wrapped.
+fn relative_yaw(estimate: &[f32], reference: &[f32]) -> Option<Vec<f32>> {
+    let (e0, r0) = (*estimate.first()?, *reference.first()?);
+    Some(estimate.iter().zip(reference).map(|(e, r)| wrap_deg((e - e0) - (r - r0))).collect())
 }
 
 /// Segment RMSEs collected per signal over several flights.
@@ -226,5 +247,38 @@ mod tests {
         let stat = Stat::of(&[1.0, 3.0]).unwrap();
         assert_eq!((stat.mean, stat.std, stat.segments), (2.0, 1.0, 2));
         assert!(Stat::of(&[]).is_none());
+    }
+
+    #[test]
+    fn heading_signals_by_hand() {
+        let stack: StackConfig = datagen::config::load(
+            &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/stack.toml"),
+            &[],
+        )
+        .unwrap();
+        // The true heading starts at 170° (the estimates at 0°), turns to −170° (+20°, across
+        // the wrap) and on to −150°; the Madgwick yaw reads 0, 10, 30; the reference 0, 15, 40;
+        // the flyer's own yaw 0, 25, 35.
+        let mut log = FlightLog::new(vec![0.0, 0.01, 0.02]);
+        log.set(Column::GapSteps, vec![0.0; 3]);
+        log.set(Column::TrueYaw, vec![170.0, -170.0, -150.0]);
+        log.set(Column::Yaw, vec![0.0, 10.0, 30.0]);
+        log.set(Column::RefYaw, vec![0.0, 15.0, 40.0]);
+        let outputs = Outputs { attitude_deg: vec![[0.0; 3], [0.0, 0.0, 25.0], [0.0, 0.0, 35.0]], commands: vec![] };
+        let close = |signal: Signal, want: [f32; 3]| {
+            let got = errors(signal, &outputs, &log, &stack).unwrap();
+            assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-4), "{signal:?}: {got:?} against {want:?}");
+        };
+        // The heading in the estimates' frame is 0, 20, 40: against the reference 0, 5, 0.
+        close(Signal::HeadingTracking, [0.0, 5.0, 0.0]);
+        // The Madgwick yaw against the reference: 0, −5, −10.
+        close(Signal::YawTracking, [0.0, -5.0, -10.0]);
+        // The flyer's own yaw against the heading 0, 20, 40: 0, 5, −5; against Madgwick 0, 15, 5.
+        close(Signal::YawAgainstHeading, [0.0, 5.0, -5.0]);
+        close(Signal::Yaw, [0.0, 15.0, 5.0]);
+        // A real log has no true heading.
+        log.remove(Column::TrueYaw);
+        assert!(errors(Signal::HeadingTracking, &outputs, &log, &stack).is_none());
+        assert!(errors(Signal::YawAgainstHeading, &outputs, &log, &stack).is_none());
     }
 }
