@@ -126,41 +126,40 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
             assert!(!datagen::log::FlightLog::read(&log).unwrap().is_empty());
         }
         // Leave-one-log-out (pipeline.toml: every log): per fold a real dataset holding that
-        // log out for test, estimators trained on both datasets, cascades exported.
+        // log out for test, estimators trained on both datasets, cascades exported; and
+        // (pipeline.toml's `all_logs`) the same on every log, none held out, its cascades
+        // beside the simulation-only ones.
         let logs = datagen::real::recorded_logs(real).unwrap();
-        for log in &logs {
-            let name = log.file_name().unwrap().to_string_lossy().into_owned();
-            let fold = run.join("folds").join(log.file_stem().unwrap());
+        let names: Vec<String> = logs.iter().map(|l| l.file_name().unwrap().to_string_lossy().into_owned()).collect();
+        for held_out_log in names.iter().map(Some).chain([None]) {
+            let fold = match held_out_log {
+                Some(name) => run.join("folds").join(Path::new(name).file_stem().unwrap()),
+                None => run.join("all-logs"),
+            };
+            let name = held_out_log.cloned().unwrap_or_else(|| "all logs".to_owned());
             let manifest = datagen::dataset::Manifest::load(&fold.join("real")).unwrap();
-            let held_out: Vec<_> = manifest
-                .flights
-                .iter()
-                .filter(|f| f.split == datagen::dataset::Split::Test)
-                .map(|f| f.recorded.as_ref().unwrap().source.clone())
-                .collect();
-            assert_eq!(held_out, std::slice::from_ref(&name), "{name}");
+            let split = |split: datagen::dataset::Split| -> Vec<String> {
+                manifest
+                    .flights
+                    .iter()
+                    .filter(|f| f.split == split)
+                    .map(|f| f.recorded.as_ref().unwrap().source.clone())
+                    .collect()
+            };
+            let held_out = split(datagen::dataset::Split::Test);
+            assert_eq!(held_out, held_out_log.into_iter().cloned().collect::<Vec<_>>(), "{name}");
             assert!(manifest.flights.iter().all(|f| f.group == datagen::dataset::Group::Real));
             // The fold's synthetic flights (pipeline.toml's `real_training.synthetic`, found from
             // this folder) carry the residuals of the other logs, never its own.
             let synthetic = datagen::dataset::Manifest::load(&fold.join("synthetic")).unwrap();
             let sources: Vec<&str> = synthetic.residuals.iter().map(|s| s.log.as_str()).collect();
-            let others: Vec<String> = logs
-                .iter()
-                .map(|l| l.file_name().unwrap().to_string_lossy().into_owned())
-                .filter(|l| *l != name)
-                .collect();
+            let others: Vec<&String> = names.iter().filter(|l| Some(*l) != held_out_log).collect();
             assert_eq!(sources, others, "{name}");
             // Of the training logs only the stroke-velocity one is long enough (≥ 2 × 12 s) for
             // pipeline.toml's validation tail: its last 12 s validate, on real flight.
-            let tails: Vec<&str> = manifest
-                .flights
-                .iter()
-                .filter(|f| f.split == datagen::dataset::Split::Validation)
-                .map(|f| f.recorded.as_ref().unwrap().source.as_str())
-                .collect();
-            let strokvel =
-                logs.iter().map(|l| l.file_name().unwrap().to_string_lossy()).find(|l| l.contains("strokvel"));
-            let expected: Vec<String> = strokvel.filter(|l| *l != name).map(|l| l.into_owned()).into_iter().collect();
+            let tails = split(datagen::dataset::Split::Validation);
+            let expected: Vec<String> =
+                others.iter().filter(|l| l.contains("strokvel")).map(|l| l.to_string()).collect();
             assert_eq!(tails, expected, "{name}");
             for network in ["est", "ann-est"] {
                 let metrics = std::fs::read_to_string(fold.join("train").join(network).join("metrics.csv")).unwrap();
@@ -169,7 +168,9 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                 assert_eq!(header.contains("val_loss@real"), !expected.is_empty(), "{name} {network}: {header}");
                 // The warm start's 2 + 1 epochs, from the simulation-only network's best weights,
                 // of the readout only (pipeline.toml's `readout_only`): the hidden layers are the
-                // simulation-only network's, bit for bit, and the readout trained.
+                // simulation-only network's, bit for bit, and the readout trained — but for the
+                // yaw rate, at weight 0 on real and synthetic flights (pipeline.toml), whose
+                // row stays the simulation-only network's too.
                 assert_eq!(metrics.lines().count(), 1 + 3, "{name} {network}");
                 let resolved = snn_train::config::TrainConfig::load(&dir.join(format!("{network}.toml")), &[]).unwrap();
                 let device = resolved.config.backend.device(false);
@@ -177,10 +178,23 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                     |path: &Path| snn_train::train::load_weights(path, &resolved, &device).unwrap().parameters();
                 let fold_weights = weights(&fold.join("train").join(network).join("best.bin"));
                 let base_weights = weights(&run.join("train").join(network).join("best.bin"));
-                common::assert_only_the_readout_moved(&fold_weights, &base_weights, &format!("{name} {network}"));
+                let kept = [false, false, true];
+                common::assert_only_the_readout_moved(
+                    &fold_weights,
+                    &base_weights,
+                    &kept,
+                    &format!("{name} {network}"),
+                );
             }
-            for cascade in ["snn-pitch", "ann-pitch"] {
-                Deployed::load(cascade, &fold.join(format!("{cascade}.snn"))).unwrap();
+            let cascades: &[&str] = match held_out_log {
+                Some(_) => &["snn-pitch", "ann-pitch"],
+                None => &["snn-pitch-real", "snn-yaw-real", "ann-pitch-real", "ann-yaw-real"],
+            };
+            for cascade in cascades {
+                let dir = if held_out_log.is_some() { fold.clone() } else { run.join("artifacts") };
+                Deployed::load(cascade, &dir.join(format!("{cascade}.snn"))).unwrap();
+                let summary = std::fs::read_to_string(dir.join(format!("{cascade}.export.txt"))).unwrap();
+                assert!(summary.contains("onboard cascade"), "{cascade}: {summary}");
             }
         }
     }
@@ -264,6 +278,10 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     }
     assert_eq!(report.contains("### Real flight logs"), real.is_some());
     assert_eq!(report.contains("SNN (real + sim, log held out)"), real.is_some());
+    // The cascades retrained on every log: scored everywhere, apart on the real logs.
+    assert_eq!(report.contains("| SNN real + sim |"), real.is_some());
+    assert_eq!(report.contains("SNN real + sim (all logs, this one trained on)"), real.is_some());
+    assert_eq!(report.contains("**snn-yaw-real**"), real.is_some());
     for plot in ["estimates", "offsets", "tracking-pitch", "tracking-yaw", "sweep", "cost"] {
         let (width, height) = png_size(&run.join(format!("report/{plot}.png")));
         assert!(width >= 800 && height >= 300, "{plot}: {width}×{height}");
@@ -324,17 +342,18 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
             .map(String::from)
             .into();
     if let Some(real) = &real {
-        // The folds fly the same pitch controller.
+        // The folds and the all-logs cascade fly the same pitch controller.
         for log in datagen::real::recorded_logs(real).unwrap() {
             expected.push(format!("fold-{}-export-snn-pitch", log.file_stem().unwrap().to_string_lossy()));
         }
+        expected.push("export-snn-pitch-real".to_owned());
     }
     expected.push("report".to_owned());
     assert_eq!(ran, expected);
 
     // Another synthetic config for the folds (another file; then the same file, its residual
     // scale changed) redoes each fold's synthetic flights, its two estimators and their
-    // exports, and the report; nothing else.
+    // exports, the same for the all-logs retraining, and the report; nothing else.
     if let Some(real) = &real {
         let mut expected: Vec<String> = Vec::new();
         for log in datagen::real::recorded_logs(real).unwrap() {
@@ -343,6 +362,18 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                 expected.push(format!("fold-{stem}-{stage}"));
             }
         }
+        expected.extend(
+            [
+                "all-logs-synthetic",
+                "all-logs-train-est",
+                "export-snn-pitch-real",
+                "export-snn-yaw-real",
+                "all-logs-train-ann-est",
+                "export-ann-pitch-real",
+                "export-ann-yaw-real",
+            ]
+            .map(String::from),
+        );
         expected.push("report".to_owned());
         let scaled = dir.join("datagen-scaled.toml");
         let overrides = [format!("real_training.synthetic = {}", quoted(&scaled))];
@@ -388,6 +419,14 @@ fn bad_pipeline_configs_are_refused_naming_the_key() {
     refused(
         &["real_training.teacher_targets=[\"yaw_rate_slow_dps\", \"yaw_deg\"]"],
         "key `real_training.teacher_targets[1]`: names no target of the estimators",
+    );
+    refused(
+        &["real_training.synthetic_target_weights.yaw_deg=0.0"],
+        "key `real_training.synthetic_target_weights.yaw_deg`: names no target of the estimators",
+    );
+    refused(
+        &["real_training.synthetic_target_weights.roll_deg=-1.0"],
+        "key `real_training.synthetic_target_weights.roll_deg`: must be finite and ≥ 0",
     );
     refused(
         &["real_training.target_weights.pitch_deg=-1.0"],

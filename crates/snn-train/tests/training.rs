@@ -100,7 +100,7 @@ fn readout_only_training_leaves_the_hidden_layers_as_they_started() {
     let bits = |values: Vec<f32>| values.into_iter().map(f32::to_bits).collect::<Vec<u32>>();
     let start: Vec<(String, Vec<u32>)> = start.parameters().into_iter().map(|(n, v)| (n, bits(v))).collect();
     let trained = weights(&path, &checkpoint_paths(&dir.join("run")).0);
-    common::assert_only_the_readout_moved(&trained, &start, "readout_only");
+    common::assert_only_the_readout_moved(&trained, &start, &[false; 3], "readout_only");
 }
 
 #[test]

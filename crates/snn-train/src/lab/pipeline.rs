@@ -91,6 +91,11 @@ pub struct RealTraining {
     /// estimators, and applied to those that have it.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub target_weights: BTreeMap<String, f32>,
+    /// The same for the retrainings' synthetic windows. A target at weight 0 on both, with
+    /// `warm_start.readout_only`, keeps its readout row, hence its output, exactly the
+    /// simulation-only network's.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub synthetic_target_weights: BTreeMap<String, f32>,
     /// Targets that the real windows take from the simulation-only estimator's own outputs
     /// instead of the logs' labels (distillation: the fold keeps what the simulator taught it
     /// there); names as in `target_weights`.
@@ -115,21 +120,30 @@ pub struct RealTraining {
     /// on for this schedule; none: from scratch, on their own configs' schedules.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warm_start: Option<WarmStart>,
+    /// Also retrain the estimators, as the folds do, on every usable log (none held out) and
+    /// export them with the simulation-only controllers as `artifacts/<cascade>-real.snn`:
+    /// the cascades to fly on the robot (scored on the simulator's flights; on the real logs
+    /// they trained on, marked as such).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub all_logs: bool,
 }
 
 impl RealTraining {
-    /// The loss weight of each of `estimator`'s targets on the real windows: the weights of
-    /// `target_weights` that name one of its targets (estimators may name their yaw rates
-    /// differently), the others 1. `path`: this pipeline's file, for errors.
-    fn target_weight(&self, path: &Path, estimator: &Resolved) -> Result<Vec<f32>> {
+    /// The loss weight of each of `estimator`'s targets on the real windows (`synthetic`:
+    /// on the synthetic ones): the weights of `target_weights` (`synthetic_target_weights`)
+    /// that name one of its targets (estimators may name their yaw rates differently), the
+    /// others 1. `path`: this pipeline's file, for errors.
+    fn target_weight(&self, path: &Path, estimator: &Resolved, synthetic: bool) -> Result<Vec<f32>> {
+        let (by_name, key) = if synthetic {
+            (&self.synthetic_target_weights, "synthetic_target_weights")
+        } else {
+            (&self.target_weights, "target_weights")
+        };
         let data = &estimator.config.data;
-        let own: BTreeMap<String, f32> = self
-            .target_weights
-            .iter()
-            .filter(|(name, _)| data.targets.contains(name))
-            .map(|(n, w)| (n.clone(), *w))
-            .collect();
+        let own: BTreeMap<String, f32> =
+            by_name.iter().filter(|(name, _)| data.targets.contains(name)).map(|(n, w)| (n.clone(), *w)).collect();
         data.target_weight(&own).map_err(|(suffix, what)| {
+            let suffix = suffix.replacen("target_weights", key, 1);
             Error::key(path, format!("real_training.{suffix}"), format!("{what} of {}", estimator.path.display()))
         })
     }
@@ -150,6 +164,12 @@ impl RealTraining {
                 "{} of the real flights taught by the simulation-only network",
                 self.teacher_targets.join(" / ")
             ));
+        }
+        for (flights, by_name) in [("real", &self.target_weights), ("synthetic", &self.synthetic_target_weights)] {
+            if !by_name.is_empty() {
+                let weights: Vec<String> = by_name.iter().map(|(name, w)| format!("{name} {w}")).collect();
+                parts.push(format!("loss weights on the {flights} flights {}", weights.join(", ")));
+            }
         }
         if parts.is_empty() { String::new() } else { format!(" ({})", parts.join("; ")) }
     }
@@ -303,6 +323,37 @@ struct Trained {
     hash: String,
 }
 
+/// A cascade of an estimator that real + synthetic flights retrain.
+struct RetrainedCascade {
+    controller: &'static str,
+    /// A fold's cascade: the pitch instance, which its held-out log is scored by.
+    fold: Option<&'static str>,
+    /// The all-logs cascade.
+    all_logs: &'static str,
+}
+
+/// The estimators that real + synthetic flights retrain, and their cascades.
+const RETRAINED: [(&str, &[RetrainedCascade]); 2] = [
+    (
+        "estimator",
+        &[
+            RetrainedCascade { controller: "pitch_controller", fold: Some("snn-pitch"), all_logs: "snn-pitch-real" },
+            RetrainedCascade { controller: "yaw_controller", fold: None, all_logs: "snn-yaw-real" },
+        ],
+    ),
+    (
+        "ann_estimator",
+        &[
+            RetrainedCascade {
+                controller: "ann_pitch_controller",
+                fold: Some("ann-pitch"),
+                all_logs: "ann-pitch-real",
+            },
+            RetrainedCascade { controller: "ann_yaw_controller", fold: None, all_logs: "ann-yaw-real" },
+        ],
+    ),
+];
+
 /// A cascade to export: estimator and controller keys.
 const CASCADES: [(&str, &str, &str, Option<Width>); 8] = [
     ("snn-pitch", "estimator", "pitch_controller", None),
@@ -410,12 +461,17 @@ impl LoadedPipeline {
             let mut targets: Vec<String> = Vec::new();
             for (_, network) in networks.iter().filter(|(k, _)| matches!(*k, "estimator" | "ann_estimator")) {
                 let estimator = TrainConfig::load(network, &config.training_overrides)?;
-                r.target_weight(path, &estimator)?;
+                r.target_weight(path, &estimator, false)?;
+                r.target_weight(path, &estimator, true)?;
                 targets.extend(estimator.config.data.targets);
             }
             let what = || format!("names no target of the estimators ({})", targets.join(", "));
-            if let Some(name) = r.target_weights.keys().find(|name| !targets.contains(name)) {
-                return Err(Error::key(path, format!("real_training.target_weights.{name}"), what()));
+            for (key, by_name) in
+                [("target_weights", &r.target_weights), ("synthetic_target_weights", &r.synthetic_target_weights)]
+            {
+                if let Some(name) = by_name.keys().find(|name| !targets.contains(name)) {
+                    return Err(Error::key(path, format!("real_training.{key}.{name}"), what()));
+                }
             }
             if let Some(i) = r.teacher_targets.iter().position(|name| !targets.contains(name)) {
                 return Err(Error::key(path, format!("real_training.teacher_targets[{i}]"), what()));
@@ -441,13 +497,13 @@ impl LoadedPipeline {
 }
 
 /// A fold's synthetic dataset config (at `path`, with `overrides`), drawing its residuals from
-/// every recorded log of `folder` but `held_out` (imported in `real_dir`).
+/// every recorded log of `folder` but `held_out`, if any (imported in `real_dir`).
 fn fold_synthetic_config(
     path: &Path,
     overrides: &[String],
     folder: &Path,
     real_dir: &Path,
-    held_out: &str,
+    held_out: Option<&str>,
 ) -> Result<ResolvedConfig> {
     let config = DatasetConfig::load_with(path, overrides)?;
     if !config.dataset.residual.is_on() {
@@ -457,7 +513,7 @@ fn fold_synthetic_config(
     let mut library = ResidualLibrary::default();
     for file in datagen::real::recorded_logs(folder)? {
         let name = file.file_name().unwrap_or_default().to_string_lossy().into_owned();
-        if name != held_out {
+        if Some(name.as_str()) != held_out {
             library.add_recorded(&file, &FlightLog::read(&real_dir.join(&name))?, segment_rows)?;
         }
     }
@@ -592,8 +648,10 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
         }
     }
 
-    // 5. Leave-one-log-out: each fold retrains the estimators on the synthetic flights plus
-    // the other real logs and exports them with the simulation-only controllers.
+    // 5. Real + synthetic: each leave-one-log-out fold retrains the estimators on the
+    // synthetic flights plus the other real logs, and (`all_logs`) one retraining on every
+    // usable log gives the cascades to fly on the robot; all with the simulation-only
+    // controllers.
     let mut folds: Vec<Fold> = Vec::new();
     let mut unusable: Vec<(String, String)> = Vec::new();
     if let (Some(folder), Some(real_training)) = (&pipeline.real_logs, &c.real_training) {
@@ -609,26 +667,39 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 None => usable.push(name),
             }
         }
-        if usable.len() < 2 {
+        let count = if usable.len() < 2 {
             progress.training().note(&format!(
                 "leave-one-log-out needs two real logs that can be trained on; {} has {}",
                 folder.display(),
                 usable.len()
             ));
-            usable.clear();
+            0
+        } else if real_training.folds == 0 {
+            usable.len()
+        } else {
+            real_training.folds.min(usable.len())
+        };
+        let mut retrainings: Vec<Option<&String>> = usable.iter().take(count).map(Some).collect();
+        if real_training.all_logs && !usable.is_empty() {
+            retrainings.push(None);
         }
-        let count = if real_training.folds == 0 { usable.len() } else { real_training.folds.min(usable.len()) };
         let real_text = toml::to_string(real_training).map_err(|e| Error::file(&pipeline.path, e.to_string()))?;
-        for held_out in usable.iter().take(count) {
-            let stem = Path::new(held_out).file_stem().unwrap_or_default().to_string_lossy().into_owned();
-            let fold_dir = out.join("folds").join(&stem);
+        for held_out in retrainings {
+            let (prefix, fold_dir) = match held_out {
+                Some(log) => {
+                    let stem = Path::new(log).file_stem().unwrap_or_default().to_string_lossy().into_owned();
+                    (format!("fold-{stem}"), out.join("folds").join(&stem))
+                }
+                None => ("all-logs".to_owned(), out.join("all-logs")),
+            };
             let dataset_dir = fold_dir.join("real");
             let tail_s = real_training.validation_tail_s;
-            let fold_hash = hash(&[b"fold", VERSION, real_hash.as_bytes(), held_out.as_bytes(), &tail_s.to_le_bytes()]);
-            stages.run(&format!("fold-{stem}-data"), &fold_hash, &[&dataset_dir], progress, &mut records, |_| {
+            let held_out_name = held_out.map_or(&b""[..], |log| log.as_bytes());
+            let fold_hash = hash(&[b"fold", VERSION, real_hash.as_bytes(), held_out_name, &tail_s.to_le_bytes()]);
+            stages.run(&format!("{prefix}-data"), &fold_hash, &[&dataset_dir], progress, &mut records, |_| {
                 let split = datagen::real::RealSplit {
                     validation: Vec::new(),
-                    test: vec![held_out.clone()],
+                    test: held_out.into_iter().cloned().collect(),
                     validation_tail_s: tail_s,
                 };
                 datagen::real::build(folder, &pipeline.mapping, &stack, &split, true, &dataset_dir).map(drop)
@@ -645,19 +716,18 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                     &canonical(&stack_path, &[])?,
                     fold_hash.as_bytes(),
                 ]);
-                let stage = format!("fold-{stem}-synthetic");
+                let stage = format!("{prefix}-synthetic");
                 stages.run(&stage, &synthetic_hash, &[synthetic_dir], progress, &mut records, |_| {
+                    let held_out = held_out.map(String::as_str);
                     let config = fold_synthetic_config(config_path, &c.datagen_overrides, folder, &real_dir, held_out)?;
                     let generate = |d, t| progress.flights(d, t);
                     datagen::dataset::generate(config_path, &config, synthetic_dir, &generate).map(drop)
                 })?;
             }
-            let mut fold = Fold { log: held_out.clone(), artifacts: Vec::new() };
-            for (cascade, estimator_key, controller_key) in
-                [("snn-pitch", "estimator", "pitch_controller"), ("ann-pitch", "ann_estimator", "ann_pitch_controller")]
-            {
+            let mut fold = Fold { log: held_out.cloned().unwrap_or_default(), artifacts: Vec::new() };
+            for (estimator_key, cascades) in RETRAINED {
                 let find = |key: &str| trained.iter().find(|t| t.key == key);
-                let (Some(base), Some(controller)) = (find(estimator_key), find(controller_key)) else { continue };
+                let Some(base) = find(estimator_key) else { continue };
                 let mut resolved = base.resolved.clone();
                 resolved.run_dir = fold_dir.join("train").join(&resolved.config.name);
                 if let Some(warm) = real_training.warm_start {
@@ -672,7 +742,9 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 if let Some((_, synthetic_dir)) = synthetic {
                     resolved.datasets[0].path = synthetic_dir.clone();
                 }
-                let target_weight = real_training.target_weight(&pipeline.path, &base.resolved)?;
+                resolved.datasets[0].target_weight =
+                    real_training.target_weight(&pipeline.path, &base.resolved, true)?;
+                let target_weight = real_training.target_weight(&pipeline.path, &base.resolved, false)?;
                 resolved.datasets.push(ResolvedDataset {
                     name: "real".to_owned(),
                     path: dataset_dir.clone(),
@@ -692,7 +764,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                     real_text.as_bytes(),
                     synthetic_hash.as_bytes(),
                 ]);
-                let stage = format!("fold-{stem}-train-{}", resolved.config.name);
+                let stage = format!("{prefix}-train-{}", resolved.config.name);
                 stages.run(&stage, &train_hash, &[&resolved.run_dir], progress, &mut records, |_| {
                     let (latest, _) = crate::train::checkpoint_paths(&resolved.run_dir);
                     if real_training.warm_start.is_some() && !latest.exists() {
@@ -704,22 +776,41 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                     crate::train::train(&resolved, true, progress.training()).map(drop)
                 })?;
                 let estimator = Trained { key: estimator_key, resolved, hash: train_hash };
-                let artifact = fold_dir.join(format!("{cascade}.snn"));
-                let stage = format!("fold-{stem}-export-{cascade}");
-                let export_hash = export_cascade(
-                    &stages,
-                    &stage,
-                    &estimator,
-                    controller,
-                    &artifact,
-                    &stack,
-                    ExportOptions { flight: Some(&parity_flight), quantize: None, prune, nir: None },
-                    progress,
-                    &mut records,
-                )?;
-                fold.artifacts.push((cascade, artifact, export_hash));
+                // The all-logs cascades sit beside the simulation-only artifacts.
+                for &RetrainedCascade { controller, fold: fold_cascade, all_logs: all_logs_cascade } in cascades.iter()
+                {
+                    let Some(controller) = find(controller) else { continue };
+                    let (name, artifact, stage) = match (held_out, fold_cascade) {
+                        (Some(_), Some(cascade)) => {
+                            (cascade, fold_dir.join(format!("{cascade}.snn")), format!("{prefix}-export-{cascade}"))
+                        }
+                        (Some(_), None) => continue,
+                        (None, _) => (
+                            all_logs_cascade,
+                            artifacts_dir.join(format!("{all_logs_cascade}.snn")),
+                            format!("export-{all_logs_cascade}"),
+                        ),
+                    };
+                    let export_hash = export_cascade(
+                        &stages,
+                        &stage,
+                        &estimator,
+                        controller,
+                        &artifact,
+                        &stack,
+                        ExportOptions { flight: Some(&parity_flight), quantize: None, prune, nir: None },
+                        progress,
+                        &mut records,
+                    )?;
+                    match held_out {
+                        Some(_) => fold.artifacts.push((name, artifact, export_hash)),
+                        None => exported.push((name, artifact, export_hash)),
+                    }
+                }
             }
-            folds.push(fold);
+            if held_out.is_some() {
+                folds.push(fold);
+            }
         }
     }
 
@@ -764,10 +855,11 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
     Ok(PipelineSummary { out: out.clone(), report: report_path, tables: text, stages: records })
 }
 
-/// The real-log table: per log, each kind's simulation-only cascade and, when a fold held
-/// the log out, that fold's real + synthetic cascade.
+/// The real-log table: per log, each kind's simulation-only cascade, when a fold held the log
+/// out that fold's real + synthetic cascade, and the cascades retrained on every log.
 fn real_table(
     kinds: &[(&str, Instances)],
+    all_logs_kinds: &[(&str, Instances)],
     real: &RealEvaluation,
     stack: &snn_infer::stack::StackConfig,
     segments: Segments,
@@ -785,6 +877,7 @@ fn real_table(
     if !real.folds.is_empty() {
         columns.extend(fold_kinds.iter().map(|(n, _)| format!("{n} (real + sim, log held out)")));
     }
+    columns.extend(all_logs_kinds.iter().map(|(n, _)| format!("{n} (all logs, this one trained on)")));
     let scored: Vec<_> = real
         .logs
         .iter()
@@ -798,6 +891,7 @@ fn real_table(
                         .map(|(_, k)| fold.and_then(|(_, deployed)| deployed.iter().find(|d| d.name == *k))),
                 );
             }
+            cascades.extend(all_logs_kinds.iter().map(|(_, i)| Some(i.pitch)));
             (name.clone(), log, cascades)
         })
         .collect();
@@ -806,6 +900,9 @@ fn real_table(
         " \"sim\": the pipeline's networks, trained on simulated flights only (the simulator was calibrated on real logs, these among them). \"real + sim\": estimators retrained{} on the synthetic flights plus every other real log (leave-one-log-out), with the same controllers; a log's cell is empty where no fold held it out.",
         real.retraining
     ));
+    if !all_logs_kinds.is_empty() {
+        table.note.push_str(" \"all logs\": the same retraining on every usable log, none held out — the cascades to fly on the robot (`artifacts/*-real.snn`) — scored on logs they trained on, so not held out.");
+    }
     for (log, reason) in real.unusable {
         table.note.push_str(&format!(" {log} is not trained on: {reason}."));
     }
@@ -918,14 +1015,22 @@ fn evaluate(
     let snn =
         get("snn-pitch").ok_or_else(|| Error::file(&pipeline.path, "no SNN pitch-offset cascade was exported"))?;
     let mut kinds = vec![("SNN", Instances { pitch: snn, yaw: get("snn-yaw") })];
-    for (kind, pitch, yaw) in [("SNN int16", "snn-pitch-int16", "snn-yaw-int16"), ("SNN int8", "snn-pitch-int8", "")] {
-        if let Some(pitch) = get(pitch) {
-            kinds.push((kind, Instances { pitch, yaw: get(yaw) }));
-        }
-    }
-    if let Some(ann) = get("ann-pitch") {
-        kinds.push(("ANN", Instances { pitch: ann, yaw: get("ann-yaw") }));
-    }
+    let instances = |list: &[(&'static str, &str, &str)]| -> Vec<(&'static str, Instances)> {
+        list.iter()
+            .filter_map(|&(kind, pitch, yaw)| get(pitch).map(|pitch| (kind, Instances { pitch, yaw: get(yaw) })))
+            .collect()
+    };
+    kinds.extend(instances(&[
+        ("SNN int16", "snn-pitch-int16", "snn-yaw-int16"),
+        ("SNN int8", "snn-pitch-int8", ""),
+        ("ANN", "ann-pitch", "ann-yaw"),
+    ]));
+    let simulation_only = kinds.len();
+    // Retrained on every real log (`real_training.all_logs`): apart in the real-log table.
+    kinds.extend(instances(&[
+        ("SNN real + sim", "snn-pitch-real", "snn-yaw-real"),
+        ("ANN real + sim", "ann-pitch-real", "ann-yaw-real"),
+    ]));
 
     let manifest = Manifest::load(data_dir)?;
     let test: Vec<(String, FlightLog)> = manifest
@@ -935,7 +1040,9 @@ fn evaluate(
         .map(|f| Ok((f.file.clone(), FlightLog::read(&data_dir.join(&f.file))?)))
         .collect::<Result<_>>()?;
     let offline = offline_table(&kinds, &test, stack, segments)?;
-    let real = (!real.logs.is_empty()).then(|| real_table(&kinds, real, stack, segments)).transpose()?;
+    let (sim_kinds, all_logs_kinds) = kinds.split_at(simulation_only);
+    let real =
+        (!real.logs.is_empty()).then(|| real_table(sim_kinds, all_logs_kinds, real, stack, segments)).transpose()?;
     let closed_loop = closed_loop_evaluation(dataset, evaluation, &kinds, segments)?;
     let yaw_networks: Vec<(&str, &Deployed)> = kinds.iter().filter_map(|(n, i)| i.yaw.map(|d| (*n, d))).collect();
     let hover = hover(dataset, evaluation, &yaw_networks)?;
@@ -958,9 +1065,12 @@ fn evaluate(
             Ok(TrainingResult { network: t.resolved.config.name.clone(), best })
         })
         .collect::<Result<Vec<_>>>()?;
+    let all_logs = RETRAINED.iter().flat_map(|(_, cascades)| cascades.iter().map(|c| c.all_logs));
     let parity = CASCADES
         .iter()
-        .filter_map(|(name, _, _, _)| {
+        .map(|(name, _, _, _)| *name)
+        .chain(all_logs)
+        .filter_map(|name| {
             let path = artifacts_dir.join(format!("{name}.export.txt"));
             std::fs::read_to_string(&path).ok().map(|text| (name.to_string(), text))
         })
