@@ -236,7 +236,12 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     }
     // The fixed-point cascades: exported where they follow the trained ones closely enough
     // (their parity table says which), else reported and not deployed.
-    for name in ["snn-pitch-int16", "snn-yaw-int16", "snn-pitch-int8"] {
+    // The cascade to fly on a core without an FPU, retrained on every real log, is one of them.
+    let fixed_point: &[&str] = match &real {
+        Some(_) => &["snn-pitch-int16", "snn-yaw-int16", "snn-pitch-int8", "snn-pitch-real-int16"],
+        None => &["snn-pitch-int16", "snn-yaw-int16", "snn-pitch-int8"],
+    };
+    for name in fixed_point {
         let summary = std::fs::read_to_string(run.join("artifacts").join(format!("{name}.export.txt"))).unwrap();
         assert!(summary.contains("fixed event-driven SNN"), "{summary}");
         let path = run.join("artifacts").join(format!("{name}.snn"));
@@ -282,6 +287,7 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     assert_eq!(report.contains("| SNN real + sim |"), real.is_some());
     assert_eq!(report.contains("SNN real + sim (all logs, this one trained on)"), real.is_some());
     assert_eq!(report.contains("**snn-yaw-real**"), real.is_some());
+    assert_eq!(report.contains("**snn-pitch-real-int16**"), real.is_some());
     for plot in ["estimates", "offsets", "tracking-pitch", "tracking-yaw", "sweep", "cost"] {
         let (width, height) = png_size(&run.join(format!("report/{plot}.png")));
         assert!(width >= 800 && height >= 300, "{plot}: {width}×{height}");
@@ -346,7 +352,7 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         for log in datagen::real::recorded_logs(real).unwrap() {
             expected.push(format!("fold-{}-export-snn-pitch", log.file_stem().unwrap().to_string_lossy()));
         }
-        expected.push("export-snn-pitch-real".to_owned());
+        expected.extend(["export-snn-pitch-real", "export-snn-pitch-real-int16"].map(String::from));
     }
     expected.push("report".to_owned());
     assert_eq!(ran, expected);
@@ -368,6 +374,7 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
                 "all-logs-train-est",
                 "export-snn-pitch-real",
                 "export-snn-yaw-real",
+                "export-snn-pitch-real-int16",
                 "all-logs-train-ann-est",
                 "export-ann-pitch-real",
                 "export-ann-yaw-real",

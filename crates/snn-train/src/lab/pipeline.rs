@@ -330,6 +330,8 @@ struct RetrainedCascade {
     fold: Option<&'static str>,
     /// The all-logs cascade.
     all_logs: &'static str,
+    /// Fixed point, for cores without an FPU (f32 when `None`).
+    width: Option<Width>,
 }
 
 /// The estimators that real + synthetic flights retrain, and their cascades.
@@ -337,8 +339,20 @@ const RETRAINED: [(&str, &[RetrainedCascade]); 2] = [
     (
         "estimator",
         &[
-            RetrainedCascade { controller: "pitch_controller", fold: Some("snn-pitch"), all_logs: "snn-pitch-real" },
-            RetrainedCascade { controller: "yaw_controller", fold: None, all_logs: "snn-yaw-real" },
+            RetrainedCascade {
+                controller: "pitch_controller",
+                fold: Some("snn-pitch"),
+                all_logs: "snn-pitch-real",
+                width: None,
+            },
+            RetrainedCascade { controller: "yaw_controller", fold: None, all_logs: "snn-yaw-real", width: None },
+            // What the ESP32-C3 (no FPU) flies.
+            RetrainedCascade {
+                controller: "pitch_controller",
+                fold: None,
+                all_logs: "snn-pitch-real-int16",
+                width: Some(Width::Int16),
+            },
         ],
     ),
     (
@@ -348,8 +362,9 @@ const RETRAINED: [(&str, &[RetrainedCascade]); 2] = [
                 controller: "ann_pitch_controller",
                 fold: Some("ann-pitch"),
                 all_logs: "ann-pitch-real",
+                width: None,
             },
-            RetrainedCascade { controller: "ann_yaw_controller", fold: None, all_logs: "ann-yaw-real" },
+            RetrainedCascade { controller: "ann_yaw_controller", fold: None, all_logs: "ann-yaw-real", width: None },
         ],
     ),
 ];
@@ -644,7 +659,7 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
         if artifact.exists() {
             exported.push((cascade, artifact, export_hash));
         } else {
-            progress.training().note(&format!("{cascade} is not deployed: below its parity criteria (report)"));
+            not_deployed(cascade, progress);
         }
     }
 
@@ -777,7 +792,8 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                 })?;
                 let estimator = Trained { key: estimator_key, resolved, hash: train_hash };
                 // The all-logs cascades sit beside the simulation-only artifacts.
-                for &RetrainedCascade { controller, fold: fold_cascade, all_logs: all_logs_cascade } in cascades.iter()
+                for &RetrainedCascade { controller, fold: fold_cascade, all_logs: all_logs_cascade, width } in
+                    cascades.iter()
                 {
                     let Some(controller) = find(controller) else { continue };
                     let (name, artifact, stage) = match (held_out, fold_cascade) {
@@ -798,13 +814,14 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
                         controller,
                         &artifact,
                         &stack,
-                        ExportOptions { flight: Some(&parity_flight), quantize: None, prune, nir: None },
+                        ExportOptions { flight: Some(&parity_flight), quantize: width, prune, nir: None },
                         progress,
                         &mut records,
                     )?;
                     match held_out {
                         Some(_) => fold.artifacts.push((name, artifact, export_hash)),
-                        None => exported.push((name, artifact, export_hash)),
+                        None if artifact.exists() => exported.push((name, artifact, export_hash)),
+                        None => not_deployed(name, progress),
                     }
                 }
             }
@@ -979,6 +996,12 @@ fn export_cascade(
         write_atomically(&summary, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(&summary, e)))
     })?;
     Ok(export_hash)
+}
+
+/// Says that a fixed-point cascade below its parity criteria was not written (the report's
+/// parity section has its table).
+fn not_deployed(cascade: &str, progress: &dyn PipelineProgress) {
+    progress.training().note(&format!("{cascade} is not deployed: below its parity criteria (report)"));
 }
 
 /// A baseline flight of the first synthetic scenario that flies both channels, long
