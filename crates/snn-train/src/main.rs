@@ -384,7 +384,7 @@ fn evaluate_artifact(
     logs: &[PathBuf],
 ) -> snn_train::error::Result<()> {
     use snn_train::error::Error;
-    use snn_train::lab::evaluation::metrics::Segments;
+    use snn_train::lab::evaluation::metrics::{Measure, Segments};
     let stack_config: snn_infer::stack::StackConfig = datagen::config::load(stack, &[])?;
     let dt = stack_config.sample_period_s();
     if !(segment_s.is_finite() && segment_s >= dt && warmup_s.is_finite() && warmup_s >= 0.0) {
@@ -398,8 +398,16 @@ fn evaluate_artifact(
         .map(|p| Ok((p.display().to_string(), datagen::log::FlightLog::read(p)?)))
         .collect::<snn_train::error::Result<_>>()?;
     let scored: Vec<_> = flights.iter().map(|(n, log)| (n.clone(), log, vec![Some(&deployed)])).collect();
-    let table = snn_train::lab::evaluation::offline::real_log_table(&[name], &scored, &stack_config, segments)?;
-    println!("{}", snn_train::lab::report::table_markdown(&table));
+    for measure in [Measure::Rmse, Measure::MeanError] {
+        let table = snn_train::lab::evaluation::offline::real_log_table(
+            std::slice::from_ref(&name),
+            &scored,
+            &stack_config,
+            segments,
+            measure,
+        )?;
+        println!("{}", snn_train::lab::report::table_markdown(&table));
+    }
     Ok(())
 }
 

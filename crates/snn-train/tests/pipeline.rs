@@ -282,6 +282,7 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         assert!(report.contains(title), "report lacks {title:?}:\n{report}");
     }
     assert_eq!(report.contains("### Real flight logs"), real.is_some());
+    assert_eq!(report.contains("### Real flight logs: mean error"), real.is_some());
     assert_eq!(report.contains("SNN (real + sim, log held out)"), real.is_some());
     // The cascades retrained on every log: scored everywhere, apart on the real logs.
     assert_eq!(report.contains("| SNN real + sim |"), real.is_some());
@@ -312,6 +313,10 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         assert!(stdout.contains(row), "{row} missing:\n{stdout}");
     }
     assert!(!stdout.contains("| Yaw offset |"), "{stdout}");
+    // Both measures: the RMSE table, then the mean error (bias) one.
+    let rmse = stdout.find("| snn-pitch RMSE (°) |").expect("an RMSE table");
+    let bias = stdout.find("| snn-pitch mean error (°) |").expect("a mean-error table");
+    assert!(rmse < bias, "{stdout}");
     let output = evaluate(Path::new("/nonexistent/log.csv"));
     assert!(!output.status.success());
     assert!(String::from_utf8_lossy(&output.stderr).contains("/nonexistent/log.csv"));

@@ -30,7 +30,7 @@ use crate::export::{ExportOptions, PARITY_STEPS, PruneAt};
 use crate::lab::evaluation::EvaluationConfig;
 use crate::lab::evaluation::closed_loop::{closed_loop_evaluation, entries};
 use crate::lab::evaluation::hover::hover;
-use crate::lab::evaluation::metrics::Segments;
+use crate::lab::evaluation::metrics::{Measure, Segments};
 use crate::lab::evaluation::offline::{offline_table, real_log_table, run_offline};
 use crate::lab::evaluation::sweep::frequency_sweep;
 use crate::lab::evaluation::tables::Instances;
@@ -872,15 +872,16 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
     Ok(PipelineSummary { out: out.clone(), report: report_path, tables: text, stages: records })
 }
 
-/// The real-log table: per log, each kind's simulation-only cascade, when a fold held the log
-/// out that fold's real + synthetic cascade, and the cascades retrained on every log.
-fn real_table(
+/// The real-log tables, RMSE and mean error: per log, each kind's simulation-only cascade,
+/// when a fold held the log out that fold's real + synthetic cascade, and the cascades
+/// retrained on every log.
+fn real_tables(
     kinds: &[(&str, Instances)],
     all_logs_kinds: &[(&str, Instances)],
     real: &RealEvaluation,
     stack: &snn_infer::stack::StackConfig,
     segments: Segments,
-) -> Result<crate::lab::evaluation::tables::Table> {
+) -> Result<Vec<crate::lab::evaluation::tables::Table>> {
     let mut columns: Vec<String> = kinds.iter().map(|(n, _)| format!("{n} (sim)")).collect();
     // The folds retrain the f32 kinds' estimators.
     let fold_kinds: Vec<(&str, &str)> = kinds
@@ -912,7 +913,9 @@ fn real_table(
             (name.clone(), log, cascades)
         })
         .collect();
-    let mut table = real_log_table(&columns, &scored, stack, segments)?;
+    let mut table = real_log_table(&columns, &scored, stack, segments, Measure::Rmse)?;
+    let mut bias = real_log_table(&columns, &scored, stack, segments, Measure::MeanError)?;
+    bias.note.push_str(" Columns as in the table above.");
     table.note.push_str(&format!(
         " \"sim\": the pipeline's networks, trained on simulated flights only (the simulator was calibrated on real logs, these among them). \"real + sim\": estimators retrained{} on the synthetic flights plus every other real log (leave-one-log-out), with the same controllers; a log's cell is empty where no fold held it out.",
         real.retraining
@@ -923,7 +926,7 @@ fn real_table(
     for (log, reason) in real.unusable {
         table.note.push_str(&format!(" {log} is not trained on: {reason}."));
     }
-    Ok(table)
+    Ok(vec![table, bias])
 }
 
 /// One leave-one-log-out fold: the held-out log and its cascades `(name, artifact, hash)`.
@@ -1065,7 +1068,7 @@ fn evaluate(
     let offline = offline_table(&kinds, &test, stack, segments)?;
     let (sim_kinds, all_logs_kinds) = kinds.split_at(simulation_only);
     let real =
-        (!real.logs.is_empty()).then(|| real_table(sim_kinds, all_logs_kinds, real, stack, segments)).transpose()?;
+        if real.logs.is_empty() { Vec::new() } else { real_tables(sim_kinds, all_logs_kinds, real, stack, segments)? };
     let closed_loop = closed_loop_evaluation(dataset, evaluation, &kinds, segments)?;
     let yaw_networks: Vec<(&str, &Deployed)> = kinds.iter().filter_map(|(n, i)| i.yaw.map(|d| (*n, d))).collect();
     let hover = hover(dataset, evaluation, &yaw_networks)?;

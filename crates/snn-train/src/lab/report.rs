@@ -40,7 +40,8 @@ pub struct Report {
     pub training: Vec<TrainingResult>,
     pub parity: Vec<(String, String)>,
     pub offline: Table,
-    pub real: Option<Table>,
+    /// The real-log tables (RMSE, then mean error); none without real logs.
+    pub real: Vec<Table>,
     pub closed_loop: ClosedLoopEvaluation,
     pub hover: Vec<HoverDrift>,
     pub sweep: Vec<SweepPoint>,
@@ -218,7 +219,7 @@ fn cell(stat: Option<Stat>) -> String {
 pub fn table_markdown(table: &Table) -> String {
     let mut text = format!("### {}\n\n{}\n\n| Instance | Task | Signal |", table.title, table.note);
     for column in &table.columns {
-        let _ = write!(text, " {column} RMSE (°) |");
+        let _ = write!(text, " {column} {} |", table.measure.header());
     }
     text.push_str("\n|---|---|---|");
     text.push_str(&"---:|".repeat(table.columns.len()));
@@ -283,7 +284,7 @@ pub fn markdown(report: &Report, stages: &[StageRecord], plots: &[&str]) -> Stri
     }
     text.push_str("\n## Estimation and control (segment-level RMSE)\n\n");
     text.push_str(&table_markdown(&report.offline));
-    if let Some(real) = &report.real {
+    for real in &report.real {
         text.push('\n');
         text.push_str(&table_markdown(real));
     }

@@ -13,7 +13,7 @@ use snn_infer::cascade::Cascade;
 use snn_infer::stack::StackConfig;
 
 use super::EvaluationConfig;
-use super::metrics::{Outputs, Scores, Segments, Signal, Stat};
+use super::metrics::{Measure, Outputs, Scores, Segments, Signal, Stat};
 use super::tables::{Instances, Table, TableRow, instance_signals};
 use crate::deployment::Deployed;
 use crate::error::{Error, Result};
@@ -261,6 +261,7 @@ pub fn closed_loop_evaluation(
                 evaluation.flights, evaluation.flight_s
             ),
             columns: kinds.iter().map(|(name, _)| name.to_string()).collect(),
+            measure: Measure::Rmse,
             rows: table_rows,
         },
         pitch,

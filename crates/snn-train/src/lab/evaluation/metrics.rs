@@ -10,7 +10,8 @@ use snn_infer::stack::StackConfig;
 
 use super::EvaluationConfig;
 
-/// Mean and standard deviation of segment RMSEs, degrees (deg/s for rates).
+/// Mean and standard deviation of segment figures (RMSEs, or mean errors), degrees (deg/s for
+/// rates).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Stat {
     pub mean: f64,
@@ -31,15 +32,44 @@ impl Stat {
     }
 }
 
-/// RMSE of each segment of `segment_steps` rows of `errors` from row `start`; non-finite
-/// entries are unscored, and a segment with fewer than half its rows scored is dropped.
-pub fn segment_rmse(errors: &[f32], start: usize, segment_steps: usize) -> Vec<f64> {
+/// What one segment's errors are reduced to.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Measure {
+    /// Root mean square: the segment-level RMSE of the paper's Table 1.
+    #[default]
+    Rmse,
+    /// Signed mean (estimate − label): the part of the error that is a bias over the segment.
+    MeanError,
+}
+
+impl Measure {
+    /// A column header's unit part.
+    pub fn header(self) -> &'static str {
+        match self {
+            Measure::Rmse => "RMSE (°)",
+            Measure::MeanError => "mean error (°)",
+        }
+    }
+
+    fn reduce(self, scored: &[f64]) -> f64 {
+        let n = scored.len() as f64;
+        match self {
+            Measure::Rmse => (scored.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
+            Measure::MeanError => scored.iter().sum::<f64>() / n,
+        }
+    }
+}
+
+/// `measure` of each segment of `segment_steps` rows of `errors` from row `start`;
+/// non-finite entries are unscored, and a segment with fewer than half its rows scored is
+/// dropped.
+pub fn segment_measure(errors: &[f32], start: usize, segment_steps: usize, measure: Measure) -> Vec<f64> {
     let segment_steps = segment_steps.max(1);
     errors[start.min(errors.len())..]
         .chunks(segment_steps)
         .filter_map(|segment| {
-            let scored: Vec<f64> = segment.iter().filter(|e| e.is_finite()).map(|e| f64::from(*e).powi(2)).collect();
-            (2 * scored.len() >= segment_steps).then(|| (scored.iter().sum::<f64>() / scored.len() as f64).sqrt())
+            let scored: Vec<f64> = segment.iter().filter(|e| e.is_finite()).map(|e| f64::from(*e)).collect();
+            (2 * scored.len() >= segment_steps).then(|| measure.reduce(&scored))
         })
         .collect()
 }
@@ -180,17 +210,23 @@ fn relative_yaw(estimate: &[f32], reference: &[f32]) -> Option<Vec<f32>> {
     Some(estimate.iter().zip(reference).map(|(e, r)| wrap_deg((e - e0) - (r - r0))).collect())
 }
 
-/// Segment RMSEs collected per signal over several flights.
+/// Segment figures (RMSEs unless made [`Scores::of`] another measure) collected per signal
+/// over several flights.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Scores {
+    measure: Measure,
     segments: Vec<(Signal, Vec<f64>)>,
 }
 
 impl Scores {
-    pub fn add(&mut self, signal: Signal, segment_rmses: Vec<f64>) {
+    pub fn of(measure: Measure) -> Scores {
+        Scores { measure, segments: Vec::new() }
+    }
+
+    pub fn add(&mut self, signal: Signal, segment_values: Vec<f64>) {
         match self.segments.iter_mut().find(|(s, _)| *s == signal) {
-            Some((_, all)) => all.extend(segment_rmses),
-            None => self.segments.push((signal, segment_rmses)),
+            Some((_, all)) => all.extend(segment_values),
+            None => self.segments.push((signal, segment_values)),
         }
     }
 
@@ -205,7 +241,7 @@ impl Scores {
     ) {
         for &signal in signals {
             if let Some(errors) = errors(signal, outputs, log, stack) {
-                self.add(signal, segment_rmse(&errors, segments.start, segments.steps));
+                self.add(signal, segment_measure(&errors, segments.start, segments.steps, self.measure));
             }
         }
     }
@@ -236,17 +272,44 @@ mod tests {
     use super::*;
 
     #[test]
-    fn segment_rmse_by_hand() {
-        // From row 1 in threes: [3, 4, NaN] → √12.5 (two of three scored), [NaN, NaN, 1] →
-        // one of three, dropped; [2, 2] → 2.
-        let errors = [9.0, 3.0, 4.0, f32::NAN, f32::NAN, f32::NAN, 1.0, 2.0, 2.0];
-        let rmse = segment_rmse(&errors, 1, 3);
+    fn segment_measures_by_hand() {
+        // From row 1 in threes: [3, 4, NaN] → RMSE √12.5, mean 3.5 (two of three scored);
+        // [NaN, NaN, 1] → one of three, dropped; [2, −2] → RMSE 2, mean 0.
+        let errors = [9.0, 3.0, 4.0, f32::NAN, f32::NAN, f32::NAN, 1.0, 2.0, -2.0];
+        let rmse = segment_measure(&errors, 1, 3, Measure::Rmse);
         assert_eq!(rmse.len(), 2);
         assert!((rmse[0] - 12.5_f64.sqrt()).abs() < 1e-12);
         assert!((rmse[1] - 2.0).abs() < 1e-12);
+        assert_eq!(segment_measure(&errors, 1, 3, Measure::MeanError), vec![3.5, 0.0]);
         let stat = Stat::of(&[1.0, 3.0]).unwrap();
         assert_eq!((stat.mean, stat.std, stat.segments), (2.0, 1.0, 2));
         assert!(Stat::of(&[]).is_none());
+    }
+
+    #[test]
+    fn scores_of_a_bias() {
+        let stack: StackConfig = datagen::config::load(
+            &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/stack.toml"),
+            &[],
+        )
+        .unwrap();
+        // A roll estimate 2° above the label on every row, but for −4° on every fourth:
+        // per segment of four, mean error (2 + 2 + 2 − 4) / 4 = 0.5, RMSE √((4·3 + 16) / 4) = √7.
+        let mut log = FlightLog::new((0..8).map(|k| f64::from(k) * 0.01).collect());
+        log.set(Column::GapSteps, vec![0.0; 8]);
+        log.set(Column::Roll, vec![10.0; 8]);
+        let roll = |k: usize| if k % 4 == 3 { 6.0 } else { 12.0 };
+        let outputs = Outputs { attitude_deg: (0..8).map(|k| [roll(k), 0.0, 0.0]).collect(), commands: vec![] };
+        let segments = Segments { start: 0, steps: 4 };
+        let mut bias = Scores::of(Measure::MeanError);
+        let mut rmse = Scores::default();
+        for scores in [&mut bias, &mut rmse] {
+            scores.score(&[Signal::Roll], &outputs, &log, &stack, segments);
+        }
+        let bias = bias.stat(Signal::Roll).unwrap();
+        assert_eq!((bias.mean, bias.std, bias.segments), (0.5, 0.0, 2));
+        assert!((rmse.stat(Signal::Roll).unwrap().mean - 7.0_f64.sqrt()).abs() < 1e-6);
+        assert!(rmse.stat(Signal::PitchRaw).is_none());
     }
 
     #[test]

@@ -6,7 +6,7 @@ use datagen::log::{Column, FlightLog};
 use snn_infer::channel::Channel;
 use snn_infer::stack::StackConfig;
 
-use super::metrics::{Outputs, Scores, Segments, Signal};
+use super::metrics::{Measure, Outputs, Scores, Segments, Signal};
 use super::tables::{Instances, Table, TableRow, instance_signals};
 use crate::deployment::Deployed;
 use crate::error::Result;
@@ -56,19 +56,21 @@ pub fn offline_table(
             segments.steps as f32 * stack.sample_period_s()
         ),
         columns: kinds.iter().map(|(name, _)| name.to_string()).collect(),
+        measure: Measure::Rmse,
         rows,
     })
 }
 
 /// Estimation on real logs against their onboard Madgwick, per log, and the offsets where a
 /// log has them (against its onboard PID; only a cascade whose controller drives that offset
-/// is scored on it). Each log names its cascade per column (`None`: an empty cell, e.g. no
-/// network of that column was held out from it).
+/// is scored on it), each segment reduced to `measure`. Each log names its cascade per column
+/// (`None`: an empty cell, e.g. no network of that column was held out from it).
 pub fn real_log_table(
     columns: &[String],
     logs: &[(String, &FlightLog, Vec<Option<&Deployed>>)],
     stack: &StackConfig,
     segments: Segments,
+    measure: Measure,
 ) -> Result<Table> {
     let all: Vec<Signal> = Signal::ESTIMATION.into_iter().chain([Signal::PitchOffset, Signal::YawOffset]).collect();
     let mut rows = Vec::new();
@@ -77,7 +79,7 @@ pub fn real_log_table(
         for deployed in cascades {
             scores.push(match deployed {
                 Some(deployed) => {
-                    let mut s = Scores::default();
+                    let mut s = Scores::of(measure);
                     s.score(&scored_signals(deployed)?, &run_offline(deployed, log)?, log, stack, segments);
                     Some(s)
                 }
@@ -91,13 +93,23 @@ pub fn real_log_table(
             }
         }
     }
+    let seconds = segments.steps as f32 * stack.sample_period_s();
+    let (title, what) = match measure {
+        Measure::Rmse => ("Real flight logs", format!("segment-level RMSE over {seconds} s segments, deg")),
+        Measure::MeanError => (
+            "Real flight logs: mean error",
+            format!(
+                "signed mean of estimate − onboard value over each {seconds} s segment, mean ± std over segments, deg: the part of the RMSE that is a bias"
+            ),
+        ),
+    };
     Ok(Table {
-        title: "Real flight logs".to_owned(),
+        title: title.to_owned(),
         note: format!(
-            "Exported cascades run by snn-infer over recorded logs: estimates against the onboard Madgwick filter, offsets against the onboard PID where the log has them (segment-level RMSE over {} s segments, deg).",
-            segments.steps as f32 * stack.sample_period_s()
+            "Exported cascades run by snn-infer over recorded logs: estimates against the onboard Madgwick filter, offsets against the onboard PID where the log has them ({what})."
         ),
         columns: columns.to_vec(),
+        measure,
         rows,
     })
 }

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::metrics::{Signal, Stat};
+use super::metrics::{Measure, Signal, Stat};
 use crate::deployment::Deployed;
 
 /// One table of the report: rows of signals, a column per flyer.
@@ -12,6 +12,9 @@ pub struct Table {
     pub title: String,
     pub note: String,
     pub columns: Vec<String>,
+    /// What every cell's segments were reduced to.
+    #[serde(default)]
+    pub measure: Measure,
     pub rows: Vec<TableRow>,
 }
 
