@@ -82,6 +82,15 @@ impl Harmonics {
         }
     }
 
+    /// Every amplitude times `scale`, and the whole series delayed by `delay_deg` of the
+    /// fundamental's phase (harmonic h shifted by `h·delay_deg`).
+    fn scaled_and_delayed(&self, scale: f32, delay_deg: f32) -> Harmonics {
+        Harmonics {
+            amplitudes: self.amplitudes.iter().map(|a| a * scale).collect(),
+            phases_deg: self.phases_deg.iter().enumerate().map(|(h, p)| p - (h + 1) as f32 * delay_deg).collect(),
+        }
+    }
+
     fn is_valid(&self) -> bool {
         self.amplitudes.len() == self.phases_deg.len()
             && self.amplitudes.iter().chain(&self.phases_deg).all(|v| v.is_finite())
@@ -142,6 +151,20 @@ pub struct RandomisationConfig {
     /// Servo delay, s: uniform range of the per-flight delay between the commanded strokes
     /// and the wings (and so the body) following them, rounded to control periods.
     pub servo_delay_s: [f32; 2],
+    /// How strongly the wingbeat rocks the body in roll, which the robot's trims and wing
+    /// asymmetries set: per flight, the roll undulation's amplitudes times a factor uniform in
+    /// this range (default `[1, 1]`: as configured)…
+    #[serde(default = "unit_range")]
+    pub roll_undulation_scale: [f32; 2],
+    /// …and the roll undulation delayed against the wingbeat by a phase uniform in ± this, deg
+    /// of the fundamental (default 0). With the pitch swing, these set the rectified yaw rate
+    /// the gyro's z axis reads without the heading turning (coning).
+    #[serde(default)]
+    pub roll_undulation_delay_deg: f32,
+}
+
+fn unit_range() -> [f32; 2] {
+    [1.0, 1.0]
 }
 
 impl RandomisationConfig {
@@ -231,6 +254,17 @@ impl SimulatorConfig {
             "randomisation.servo_delay_s",
             "[low, high] with 0 ≤ low ≤ high ≤ 0.2",
         )?;
+        let [low, high] = r.roll_undulation_scale;
+        require(
+            non_negative(low) && low <= high && high.is_finite(),
+            "randomisation.roll_undulation_scale",
+            "[low, high] with 0 ≤ low ≤ high",
+        )?;
+        require(
+            non_negative(r.roll_undulation_delay_deg) && r.roll_undulation_delay_deg <= 180.0,
+            "randomisation.roll_undulation_delay_deg",
+            "finite and in [0, 180]",
+        )?;
         let d = &self.disturbance;
         require(d.std_deg_s2.iter().all(|v| non_negative(*v)), "disturbance.std_deg_s2", "finite and ≥ 0")?;
         require(positive(d.correlation_time_s), "disturbance.correlation_time_s", "finite and > 0")
@@ -238,19 +272,24 @@ impl SimulatorConfig {
 }
 
 impl SimulatorConfig {
-    /// This flight's robot: every harmonic drawn per `randomisation`.
-    /// Without randomisation it draws nothing (a flight's stream is the one it had without it).
+    /// This flight's robot: every harmonic drawn per `randomisation`, then the roll
+    /// undulation's scale and delay. What is not randomised draws nothing (a flight's stream
+    /// is the one it had without it).
     pub fn randomised(&self, rng: &mut impl Rng) -> SimulatorConfig {
-        let (a, p) = (self.randomisation.harmonic_amplitude, self.randomisation.harmonic_phase_deg);
-        if a == 0.0 && p == 0.0 {
-            return self.clone();
+        let r = self.randomisation;
+        let mut config = self.clone();
+        if r.harmonic_amplitude != 0.0 || r.harmonic_phase_deg != 0.0 {
+            let mut draw = |h: &Harmonics| h.randomised(r.harmonic_amplitude, r.harmonic_phase_deg, rng);
+            let (u, f) = (&mut config.undulation, &mut config.flapping_acceleration);
+            (u.roll, u.pitch, u.yaw) = (draw(&u.roll), draw(&u.pitch), draw(&u.yaw));
+            (f.x, f.y, f.z) = (draw(&f.x), draw(&f.y), draw(&f.z));
         }
-        let mut draw = |h: &Harmonics| h.randomised(a, p, rng);
-        let (u, f) = (&self.undulation, &self.flapping_acceleration);
-        let undulation =
-            UndulationConfig { roll: draw(&u.roll), pitch: draw(&u.pitch), yaw: draw(&u.yaw), ..u.clone() };
-        let flapping_acceleration = FlappingAccelerationConfig { x: draw(&f.x), y: draw(&f.y), z: draw(&f.z) };
-        SimulatorConfig { undulation, flapping_acceleration, ..self.clone() }
+        let [low, high] = r.roll_undulation_scale;
+        let scale = if low == high { low } else { rng.random_range(low..=high) };
+        let delay = r.roll_undulation_delay_deg;
+        let delay_deg = if delay == 0.0 { 0.0 } else { rng.random_range(-delay..=delay) };
+        config.undulation.roll = config.undulation.roll.scaled_and_delayed(scale, delay_deg);
+        config
     }
 }
 

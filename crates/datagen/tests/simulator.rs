@@ -267,3 +267,80 @@ fn simulated_imu_is_spiky_and_its_wingbeat_sits_on_the_fundamental() {
         assert!(smooth.excess_kurtosis[axis].abs() < 0.7, "axis {axis}: {}", smooth.excess_kurtosis[axis]);
     }
 }
+
+#[test]
+fn the_roll_undulation_is_scaled_and_delayed_per_flight() {
+    let config = DatasetConfig::load(&common::config("datagen.toml")).unwrap().dataset.simulator;
+    let (roll, pitch) = (&config.undulation.roll, &config.undulation.pitch);
+    let mut fixed = config.clone();
+    fixed.randomisation.harmonic_amplitude = 0.0;
+    fixed.randomisation.harmonic_phase_deg = 0.0;
+    // Nothing randomised: the same robot, and nothing drawn from the flight's stream.
+    let mut rng = StdRng::seed_from_u64(3);
+    assert_eq!(fixed.randomised(&mut rng), fixed);
+    assert_eq!(rand::Rng::random::<u64>(&mut rng), rand::Rng::random::<u64>(&mut StdRng::seed_from_u64(3)));
+    // A fixed scale: every roll amplitude halved, the phases and the other axes as they were.
+    fixed.randomisation.roll_undulation_scale = [0.5, 0.5];
+    let halved = fixed.randomised(&mut rng);
+    assert_eq!(halved.undulation.roll.amplitudes, roll.amplitudes.iter().map(|a| a * 0.5).collect::<Vec<_>>());
+    assert_eq!(&halved.undulation.roll.phases_deg, &roll.phases_deg);
+    assert_eq!(&halved.undulation.pitch, pitch);
+    // Drawn: the scale in its range, and harmonic h delayed by h times the fundamental's delay.
+    fixed.randomisation.roll_undulation_scale = [0.0, 2.0];
+    fixed.randomisation.roll_undulation_delay_deg = 30.0;
+    let mut scales = Vec::new();
+    for _ in 0..400 {
+        let drawn = fixed.randomised(&mut rng).undulation.roll;
+        let scale = drawn.amplitudes[0] / roll.amplitudes[0];
+        assert!((0.0..=2.0).contains(&scale), "{scale}");
+        for (h, a) in drawn.amplitudes.iter().enumerate() {
+            assert!((a - roll.amplitudes[h] * scale).abs() < 1e-5);
+        }
+        let delay = roll.phases_deg[0] - drawn.phases_deg[0];
+        assert!(delay.abs() <= 30.0 + 1e-4, "{delay}");
+        assert!((roll.phases_deg[1] - drawn.phases_deg[1] - 2.0 * delay).abs() < 1e-3);
+        scales.push(scale);
+    }
+    let mean = scales.iter().sum::<f32>() / scales.len() as f32;
+    assert!((mean - 1.0).abs() < 0.1, "mean scale {mean}");
+    // Out of range: refused naming the key.
+    for (scale, delay, key) in [
+        ([1.0, 0.5], 0.0, "randomisation.roll_undulation_scale"),
+        ([-0.5, 1.0], 0.0, "randomisation.roll_undulation_scale"),
+        ([1.0, 1.0], 200.0, "randomisation.roll_undulation_delay_deg"),
+    ] {
+        let mut bad = config.clone();
+        bad.randomisation.roll_undulation_scale = scale;
+        bad.randomisation.roll_undulation_delay_deg = delay;
+        assert_eq!(bad.validate().unwrap_err().key, key);
+    }
+}
+
+#[test]
+fn the_gyro_reads_a_coning_yaw_rate_in_proportion_to_the_roll_undulation() {
+    // The pitch swing (±35° at the wingbeat) with a roll undulation out of phase with it turns
+    // the body about its z axis on average while the heading does not follow: the gyro's mean
+    // z rate minus the true heading's rate, linear in the roll undulation's amplitude.
+    let base = DatasetConfig::load(&common::config("datagen.toml")).unwrap();
+    let coning_dps = |scale: f32| {
+        let mut config = base.clone();
+        let r = &mut config.dataset.simulator.randomisation;
+        (r.harmonic_amplitude, r.harmonic_phase_deg, r.roll_undulation_scale) = (0.0, 0.0, [scale, scale]);
+        let mut pilot = StepPilot { before_deg: -20.0, after_deg: -20.0, step_at_s: 0.0, t_s: 0.0 };
+        let log =
+            fly(&setup(&config, 3.25, 20.0), &mut baseline(&config.stack), &mut pilot, &mut StdRng::seed_from_u64(9))
+                .log;
+        let rows = 500..log.len();
+        let gyro_z = log.get(Column::GyroZ).unwrap()[rows.clone()].iter().map(|v| f64::from(*v)).sum::<f64>()
+            / rows.len() as f64;
+        let heading = log.get(Column::TrueYaw).unwrap();
+        let turned: f64 = (rows.start + 1..rows.end)
+            .map(|k| f64::from(snn_infer::angle::wrap_deg(heading[k] - heading[k - 1])))
+            .sum();
+        gyro_z - turned / ((rows.len() - 1) as f64 * 0.01)
+    };
+    let (none, half, full) = (coning_dps(0.0), coning_dps(0.5), coning_dps(1.0));
+    assert!(full.abs() > 8.0, "coning {full} °/s at the calibrated roll undulation");
+    assert!(none.abs() < 0.3 * full.abs(), "{none} °/s without a roll undulation against {full}");
+    assert!(((half - none) / (full - none) - 0.5).abs() < 0.05, "{none} / {half} / {full} °/s");
+}
