@@ -244,9 +244,28 @@ pub fn rows(stats: &Statistics) -> Vec<(String, Option<f64>)> {
     rows
 }
 
+/// Whether every one of several logs' values of a statistic lies within `tolerance`
+/// (a fraction) of their mean: where they do not, no single robot model can be within that
+/// tolerance of every log. `None` with fewer than two values or a mean of 0.
+pub fn logs_agree(values: &[f64], tolerance: f64) -> Option<bool> {
+    let mean = values.iter().sum::<f64>() / values.len() as f64;
+    (values.len() >= 2 && mean.abs() > 1e-12).then(|| values.iter().all(|v| (v / mean - 1.0).abs() <= tolerance))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn logs_agree_within_a_fraction_of_their_mean() {
+        // Mean 10: 8.5 and 11.5 are 15% off, 7 is 30% off.
+        assert_eq!(logs_agree(&[8.5, 10.0, 11.5], 0.2), Some(true));
+        assert_eq!(logs_agree(&[7.0, 10.0, 13.0], 0.2), Some(false));
+        assert_eq!(logs_agree(&[7.0, 10.0, 13.0], 0.35), Some(true));
+        // Of opposite signs around 0, and alone: no verdict.
+        assert_eq!(logs_agree(&[-1.0, 1.0], 0.2), None);
+        assert_eq!(logs_agree(&[5.0], 0.2), None);
+    }
 
     #[test]
     fn spectral_peak_finds_a_sinusoid() {

@@ -292,30 +292,52 @@ fn print_calibration(real: &[RealLog], simulated: &Statistics, flights: usize) {
     let role = |l: &RealLog| if l.calibration { "calibration" } else { "held out" };
     let names: Vec<String> = real.iter().map(|l| format!("{} ({})", l.name, role(l))).collect();
     println!(
-        "| statistic | {} | calibration logs (pooled) | held-out logs (pooled) | simulated ({flights} flights) | sim / calibration | sim / held-out |",
+        "| statistic | {} | logs agree (each within 20% of their mean) | calibration logs (pooled) | held-out logs (pooled) | simulated ({flights} flights) | sim / calibration | sim / held-out |",
         names.join(" | ")
     );
-    println!("|---|{}---|---|---|---|---|", "---|".repeat(names.len()));
+    println!("|---|{}---|---|---|---|---|---|", "---|".repeat(names.len()));
     let per_log: Vec<_> = real.iter().map(|l| calibration::rows(&l.stats)).collect();
     let pooled_rows = |p: &Option<Statistics>| p.as_ref().map(calibration::rows);
     let (calibration_rows, held_out_rows) = (pooled_rows(&calibration_pooled), pooled_rows(&held_out_pooled));
     let value = |rows: &Option<Vec<(String, Option<f64>)>>, i: usize| rows.as_ref().and_then(|r| r[i].1);
-    let mut within = [(0, 0); 2];
-    let ratio = |r: Option<f64>, s: Option<f64>, count: &mut (usize, usize)| match (r, s) {
-        (Some(r), Some(s)) if r.abs() > 1e-12 => {
-            let q = s / r;
-            let ok = (q - 1.0).abs() <= 0.2;
-            *count = (count.0 + usize::from(ok), count.1 + 1);
-            format!("{q:.2} {}", if ok { "✓" } else { "✗" })
-        }
-        _ => "—".to_owned(),
+    // sim / real, and whether it is within 20%.
+    let ratio = |r: Option<f64>, s: Option<f64>| match (r, s) {
+        (Some(r), Some(s)) if r.abs() > 1e-12 => Some((s / r, (s / r - 1.0).abs() <= 0.2)),
+        _ => None,
     };
+    let ratio_cell = |q: Option<(f64, bool)>| {
+        q.map_or_else(|| "—".to_owned(), |(q, ok)| format!("{q:.2} {}", if ok { "✓" } else { "✗" }))
+    };
+    // Counted over every statistic, and over those on which the real logs agree.
+    let (mut within, mut within_agreed) = ([(0, 0); 2], [(0, 0); 2]);
     for (i, (name, s)) in calibration::rows(simulated).into_iter().enumerate() {
         let logs: Vec<String> = per_log.iter().map(|rows| cell(rows[i].1)).collect();
+        let values: Vec<f64> = per_log.iter().filter_map(|rows| rows[i].1).collect();
+        let agree = calibration::logs_agree(&values, 0.2);
         let (c, h) = (value(&calibration_rows, i), value(&held_out_rows, i));
-        let [on_calibration, on_held_out] = &mut within;
-        let (qc, qh) = (ratio(c, s, on_calibration), ratio(h, s, on_held_out));
-        println!("| {name} | {} | {} | {} | {} | {qc} | {qh} |", logs.join(" | "), cell(c), cell(h), cell(s));
+        let (qc, qh) = (ratio(c, s), ratio(h, s));
+        let add = |(n, all): (usize, usize), ok: bool| (n + usize::from(ok), all + 1);
+        for (k, q) in [qc, qh].into_iter().enumerate() {
+            let Some((_, ok)) = q else { continue };
+            within[k] = add(within[k], ok);
+            if agree == Some(true) {
+                within_agreed[k] = add(within_agreed[k], ok);
+            }
+        }
+        let agree = match agree {
+            Some(true) => "✓",
+            Some(false) => "✗",
+            None => "—",
+        };
+        println!(
+            "| {name} | {} | {agree} | {} | {} | {} | {} | {} |",
+            logs.join(" | "),
+            cell(c),
+            cell(h),
+            cell(s),
+            ratio_cell(qc),
+            ratio_cell(qh)
+        );
     }
     type Get = fn(&Statistics) -> Option<f64>;
     let tracking: [(&str, Get); 2] = [
@@ -325,7 +347,7 @@ fn print_calibration(real: &[RealLog], simulated: &Statistics, flights: usize) {
     for (name, get) in tracking {
         let (c, h) = (calibration_pooled.as_ref().and_then(get), held_out_pooled.as_ref().and_then(get));
         println!(
-            "| {name} | {} | {} | {} | {} | (not calibrated) | |",
+            "| {name} | {} | · | {} | {} | {} | (not calibrated) | |",
             vec!["·"; names.len()].join(" | "),
             cell(c),
             cell(h),
@@ -333,9 +355,11 @@ fn print_calibration(real: &[RealLog], simulated: &Statistics, flights: usize) {
         );
     }
     println!();
-    for (set, (ok, all)) in ["calibration", "held-out"].iter().zip(within) {
+    for ((set, (ok, all)), (ok_agreed, agreed)) in ["calibration", "held-out"].iter().zip(within).zip(within_agreed) {
         if all > 0 {
-            println!("within 20% of the {set} logs: {ok} of {all} statistics");
+            println!(
+                "within 20% of the {set} logs: {ok} of {all} statistics; {ok_agreed} of the {agreed} on which the logs agree"
+            );
         }
     }
 }

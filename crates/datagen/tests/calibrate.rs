@@ -47,6 +47,17 @@ fn calibrate_holds_logs_out_and_reports_spectral_statistics() {
         assert!(table.contains(&format!("| {statistic} |")), "{statistic} missing");
     }
     assert!(table.contains("within 20% of the held-out logs:"));
+    // Whether the real logs agree among themselves (each within 20% of their mean): the
+    // wingbeat frequency does (3.46 / 3.26 / 3.27 Hz), the pitch rate's 2nd harmonic does not
+    // (31757 on the calibration logs pooled, 11873 on the held-out one).
+    let column = header.split('|').map(str::trim).position(|c| c.starts_with("logs agree")).expect("agree column");
+    let agree = |statistic: &str| {
+        let row = table.lines().find(|l| l.starts_with(&format!("| {statistic} |"))).expect("row present");
+        row.split('|').map(str::trim).nth(column).unwrap().to_owned()
+    };
+    assert_eq!(agree("pitch undulation frequency, Hz"), "✓");
+    assert_eq!(agree("gyro y power, harmonic 2, (deg/s)²"), "✗");
+    assert!(table.contains("on which the logs agree"));
     // The robot's fundamental and its pitch-rate coherence hold on the held-out log, and the
     // simulated accelerometer is heavy-tailed like the robot's, not Gaussian.
     for statistic in ["gyro y power, harmonic 1, (deg/s)²", "coherence gyro y – acc x at the fundamental"] {
