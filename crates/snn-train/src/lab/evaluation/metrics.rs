@@ -271,6 +271,14 @@ impl Segments {
 mod tests {
     use super::*;
 
+    fn stack() -> StackConfig {
+        datagen::config::load(
+            &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/stack.toml"),
+            &[],
+        )
+        .unwrap()
+    }
+
     #[test]
     fn segment_measures_by_hand() {
         // From row 1 in threes: [3, 4, NaN] → RMSE √12.5, mean 3.5 (two of three scored);
@@ -288,11 +296,7 @@ mod tests {
 
     #[test]
     fn scores_of_a_bias() {
-        let stack: StackConfig = datagen::config::load(
-            &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/stack.toml"),
-            &[],
-        )
-        .unwrap();
+        let stack = stack();
         // A roll estimate 2° above the label on every row, but for −4° on every fourth:
         // per segment of four, mean error (2 + 2 + 2 − 4) / 4 = 0.5, RMSE √((4·3 + 16) / 4) = √7.
         let mut log = FlightLog::new((0..8).map(|k| f64::from(k) * 0.01).collect());
@@ -314,11 +318,7 @@ mod tests {
 
     #[test]
     fn heading_signals_by_hand() {
-        let stack: StackConfig = datagen::config::load(
-            &std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/stack.toml"),
-            &[],
-        )
-        .unwrap();
+        let stack = stack();
         // The true heading starts at 170° (the estimates at 0°), turns to −170° (+20°, across
         // the wrap) and on to −150°; the Madgwick yaw reads 0, 10, 30; the reference 0, 15, 40;
         // the flyer's own yaw 0, 25, 35.
