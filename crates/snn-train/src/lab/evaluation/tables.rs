@@ -13,7 +13,6 @@ pub struct Table {
     pub note: String,
     pub columns: Vec<String>,
     /// What every cell's segments were reduced to.
-    #[serde(default)]
     pub measure: Measure,
     pub rows: Vec<TableRow>,
 }
