@@ -132,3 +132,53 @@ fn real_logs_validate_with_the_gains_their_names_carry() {
         }
     }
 }
+
+/// Over 5 s segments of a log (its first 3 s left out): the mean of `rate_dps` minus the
+/// mean heading rate of the onboard Madgwick (its yaw's change over the segment).
+fn segment_heading_errors(log: &FlightLog, rate_dps: &[f32]) -> Vec<f64> {
+    let (yaw, time_s) = (log.get(Column::Yaw).unwrap(), log.time_s());
+    let mut errors = Vec::new();
+    let mut start = 300;
+    while start + 500 <= log.len() {
+        let end = start + 500;
+        let turned: f64 = (start + 1..end).map(|k| f64::from(snn_infer::angle::wrap_deg(yaw[k] - yaw[k - 1]))).sum();
+        let heading_dps = turned / (time_s[end - 1] - time_s[start]);
+        let mean_dps = rate_dps[start + 1..end].iter().map(|r| f64::from(*r)).sum::<f64>() / (end - start - 1) as f64;
+        errors.push(mean_dps - heading_dps);
+        start = end;
+    }
+    errors
+}
+
+/// The robot's gyro z misses its heading rate by 14–15 °/s on the two logs whose wingbeat
+/// cones (the roll swing is ~10% of the pitch swing there, 2% on the yaw-offset log); the
+/// kinematic heading rate of the IMU ([`snn_infer::heading`]) stays within a few °/s on all
+/// three: its error is the accelerometer's tilt against Madgwick's, not coning.
+#[test]
+fn the_imu_heading_rate_follows_the_onboard_heading_where_the_gyro_does_not() {
+    let test = "the_imu_heading_rate_follows_the_onboard_heading_where_the_gyro_does_not";
+    for (file, cones) in [
+        ("A_offset_0.6_0.55_0.05_trial2.csv", true),
+        ("A_offset_0.15_0.0_0.0_trial5.csv", false),
+        ("A_strokvel_0.6_0.7_0.07_trial2.csv", true),
+    ] {
+        let Some((log, _, _)) = import_and_replay(test, file, &[]) else {
+            return;
+        };
+        let stack: StackConfig = config::load(&common::config("stack.toml"), &[]).unwrap();
+        let onboard = stack.onboard();
+        let mut heading = snn_infer::heading::KinematicHeading::new(onboard.mounting, onboard.sample_period_s());
+        let kinematic: Vec<f32> = (0..log.len()).map(|k| heading.update(&log.imu(k))).collect();
+        let mean_abs = |rate: &[f32]| {
+            let errors = segment_heading_errors(&log, rate);
+            errors.iter().map(|e| e.abs()).sum::<f64>() / errors.len() as f64
+        };
+        let (ours, gyro) = (mean_abs(&kinematic), mean_abs(log.get(Column::GyroZ).unwrap()));
+        assert!(ours < 7.0, "{file}: kinematic heading rate off by {ours:.2} °/s per segment");
+        if cones {
+            assert!(gyro > 10.0 && ours < 0.5 * gyro, "{file}: kinematic {ours:.2} °/s, gyro z {gyro:.2} °/s");
+        } else {
+            assert!(gyro < 2.0 && ours < 2.0, "{file}: kinematic {ours:.2} °/s, gyro z {gyro:.2} °/s");
+        }
+    }
+}

@@ -206,8 +206,10 @@ fn the_harness_flies_the_onboard_cascade_step_for_step() {
         let artifact = buffer.parse().unwrap();
         let cascade = || {
             let (e, c) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
-            let estimator = NetworkEstimator::new(EventSnn::new(e, LifVecs::new(8)).unwrap(), 0.01).unwrap();
-            let controller = NetworkController::new(EventSnn::new(c, LifVecs::new(6)).unwrap()).unwrap();
+            let estimator =
+                NetworkEstimator::new(EventSnn::new(e, LifVecs::new(8)).unwrap(), artifact.onboard()).unwrap();
+            let controller =
+                NetworkController::new(EventSnn::new(c, LifVecs::new(6)).unwrap(), artifact.onboard()).unwrap();
             Cascade::new(estimator, controller, artifact.onboard())
         };
         let mut pilot = StepPilot { before_deg: -30.0, after_deg: -10.0, step_at_s: 6.0, t_s: 0.0 };

@@ -19,6 +19,7 @@ use crate::channel::Channel;
 use crate::cpg::Offsets;
 use crate::failsafe::{Admitted, Health, InputGuard};
 use crate::flight::{Command, Controller, Estimate, Estimator, ImuSample, References};
+use crate::heading::KinematicHeading;
 use crate::onboard::OnboardConfig;
 use crate::pwm::Pulses;
 use crate::runtime::{NetworkRuntime, Signals};
@@ -31,6 +32,8 @@ pub enum Source {
     Gyro(usize),
     /// Accelerometer axis, g.
     Acc(usize),
+    /// The heading rate the IMU implies ([`crate::heading`]), deg/s.
+    HeadingRate,
     /// The estimator's roll, pitch or integrated yaw, deg.
     Roll,
     Pitch,
@@ -52,6 +55,7 @@ impl Source {
             Channel::AccX => Source::Acc(0),
             Channel::AccY => Source::Acc(1),
             Channel::AccZ => Source::Acc(2),
+            Channel::HeadingRateImu => Source::HeadingRate,
             Channel::Roll => Source::Roll,
             Channel::Pitch => Source::Pitch,
             Channel::Yaw => Source::Yaw,
@@ -67,32 +71,68 @@ impl Source {
         })
     }
 
-    /// Read from the IMU alone.
+    /// Read from the IMU alone (directly, or through a filter of it).
     pub fn is_imu(self) -> bool {
-        matches!(self, Source::Gyro(_) | Source::Acc(_))
+        matches!(self, Source::Gyro(_) | Source::Acc(_) | Source::HeadingRate)
+    }
+}
+
+/// A network's inputs, assembled each step from what the cascade has: the IMU sample, the
+/// estimate and the references, and — for a network that reads it — the kinematic heading
+/// rate, whose filter it keeps. The exporter's reference cascade assembles with this same
+/// type, so training-side parity and the robot read the same numbers.
+#[derive(Debug, Clone)]
+pub struct InputAssembly {
+    sources: [Source; MAX_IO],
+    count: usize,
+    heading: Option<KinematicHeading>,
+}
+
+impl InputAssembly {
+    /// For `sources` (at most [`MAX_IO`]), at the onboard mounting and rate.
+    pub fn new(sources: &[Source], onboard: &OnboardConfig) -> Self {
+        let count = sources.len().min(MAX_IO);
+        let mut slots = [Source::Gyro(0); MAX_IO];
+        slots[..count].copy_from_slice(&sources[..count]);
+        let heading = sources
+            .contains(&Source::HeadingRate)
+            .then(|| KinematicHeading::new(onboard.mounting, onboard.sample_period_s()));
+        InputAssembly { sources: slots, count, heading }
     }
 
-    /// Its value this step. The exporter's reference cascade assembles inputs with this
-    /// same function.
-    pub fn value(self, estimate: &Estimate, imu: &ImuSample, references: &References) -> f32 {
+    /// This step's inputs (physical units), in the network's order.
+    pub fn assemble(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Signals {
+        let heading_rate_dps = self.heading.as_mut().map_or(0.0, |h| h.update(imu));
         let [roll, pitch, yaw] = estimate.attitude_deg;
         let ref_yaw = references.yaw_deg.unwrap_or(yaw);
-        match self {
-            Source::Gyro(axis) => imu.gyro_dps[axis],
-            Source::Acc(axis) => imu.acc_g[axis],
-            Source::Roll => roll,
-            Source::Pitch => pitch,
-            Source::Yaw => yaw,
-            Source::RefPitch => references.pitch_deg.unwrap_or(pitch),
-            Source::RefYaw => ref_yaw,
-            Source::YawError => wrap_deg(ref_yaw - yaw),
+        let mut input = [0.0_f32; MAX_IO];
+        for (x, source) in input.iter_mut().zip(&self.sources[..self.count]) {
+            *x = match *source {
+                Source::Gyro(axis) => imu.gyro_dps[axis],
+                Source::Acc(axis) => imu.acc_g[axis],
+                Source::HeadingRate => heading_rate_dps,
+                Source::Roll => roll,
+                Source::Pitch => pitch,
+                Source::Yaw => yaw,
+                Source::RefPitch => references.pitch_deg.unwrap_or(pitch),
+                Source::RefYaw => ref_yaw,
+                Source::YawError => wrap_deg(ref_yaw - yaw),
+            };
+        }
+        input
+    }
+
+    /// Forgets the heading filter's attitude.
+    pub fn reset(&mut self) {
+        if let Some(heading) = self.heading.as_mut() {
+            heading.reset();
         }
     }
 }
 
 /// The sources of a network's inputs; fails on the first channel the cascade does not
 /// produce, or (`imu_only`) that is not an IMU channel.
-fn sources(network: &Network<'_>, imu_only: bool) -> Result<[Source; MAX_IO], ArtifactError> {
+fn sources(network: &Network<'_>, imu_only: bool, onboard: &OnboardConfig) -> Result<InputAssembly, ArtifactError> {
     let mut sources = [Source::Gyro(0); MAX_IO];
     for (slot, channel) in sources.iter_mut().zip(network.input_channels()) {
         *slot = match Source::of(*channel) {
@@ -101,15 +141,7 @@ fn sources(network: &Network<'_>, imu_only: bool) -> Result<[Source; MAX_IO], Ar
             None => return Err(ArtifactError::UnavailableInput(*channel)),
         };
     }
-    Ok(sources)
-}
-
-fn assemble(sources: &[Source], estimate: &Estimate, imu: &ImuSample, references: &References) -> Signals {
-    let mut input = [0.0_f32; MAX_IO];
-    for (x, source) in input.iter_mut().zip(sources) {
-        *x = source.value(estimate, imu, references);
-    }
-    input
+    Ok(InputAssembly::new(&sources[..network.inputs()], onboard))
 }
 
 /// Where each estimate comes from in the estimator's outputs.
@@ -124,7 +156,7 @@ struct EstimatorOutputs {
 #[derive(Debug, Clone)]
 pub struct NetworkEstimator<R> {
     runtime: R,
-    sources: [Source; MAX_IO],
+    inputs: InputAssembly,
     outputs: EstimatorOutputs,
     yaw: YawIntegrator,
     yaw_rate_dps: f32,
@@ -132,10 +164,10 @@ pub struct NetworkEstimator<R> {
 
 impl<R: NetworkRuntime> NetworkEstimator<R> {
     /// Checks that the runtime's network reads only IMU channels and writes roll, pitch and
-    /// a yaw rate.
-    pub fn new(runtime: R, sample_period_s: f32) -> Result<Self, ArtifactError> {
+    /// a yaw rate; integrates the yaw and filters the IMU at the onboard rate and mounting.
+    pub fn new(runtime: R, onboard: &OnboardConfig) -> Result<Self, ArtifactError> {
         let network = runtime.network();
-        let sources = sources(network, true)?;
+        let inputs = sources(network, true, onboard)?;
         let yaw_rate = network.output_channels().iter().position(|c| c.is_yaw_rate());
         let outputs = match (network.output_index(Channel::Roll), network.output_index(Channel::Pitch), yaw_rate) {
             (Some(roll), Some(pitch), Some(yaw_rate)) => EstimatorOutputs { roll, pitch, yaw_rate },
@@ -143,9 +175,9 @@ impl<R: NetworkRuntime> NetworkEstimator<R> {
         };
         Ok(NetworkEstimator {
             runtime,
-            sources,
+            inputs,
             outputs,
-            yaw: YawIntegrator::new(0.0, sample_period_s),
+            yaw: YawIntegrator::new(0.0, onboard.sample_period_s()),
             yaw_rate_dps: 0.0,
         })
     }
@@ -168,8 +200,7 @@ impl<R: NetworkRuntime> NetworkEstimator<R> {
 
 impl<R: NetworkRuntime> Estimator for NetworkEstimator<R> {
     fn estimate(&mut self, imu: &ImuSample) -> Estimate {
-        let inputs = self.runtime.network().inputs();
-        let input = assemble(&self.sources[..inputs], &Estimate::default(), imu, &References::default());
+        let input = self.inputs.assemble(&Estimate::default(), imu, &References::default());
         let mut output = [0.0_f32; MAX_IO];
         self.runtime.step(&input, &mut output);
         self.yaw_rate_dps = output[self.outputs.yaw_rate];
@@ -180,6 +211,7 @@ impl<R: NetworkRuntime> Estimator for NetworkEstimator<R> {
     /// The network's state; the yaw keeps its heading (integration restarts from it).
     fn reset(&mut self) {
         self.runtime.reset();
+        self.inputs.reset();
         self.yaw.reset(self.yaw.yaw_deg());
         self.yaw_rate_dps = 0.0;
     }
@@ -198,16 +230,16 @@ pub enum CommandKind {
 #[derive(Debug, Clone)]
 pub struct NetworkController<R> {
     runtime: R,
-    sources: [Source; MAX_IO],
+    inputs: InputAssembly,
     command: CommandKind,
 }
 
 impl<R: NetworkRuntime> NetworkController<R> {
     /// Checks the network's inputs (each produced by the cascade) and outputs (pitch and/or
     /// yaw offsets, or both pulse widths).
-    pub fn new(runtime: R) -> Result<Self, ArtifactError> {
+    pub fn new(runtime: R, onboard: &OnboardConfig) -> Result<Self, ArtifactError> {
         let network = runtime.network();
-        let sources = sources(network, false)?;
+        let inputs = sources(network, false, onboard)?;
         let find = |wanted: Channel| network.output_index(wanted);
         let command = match (
             find(Channel::OffsetPitch),
@@ -219,7 +251,7 @@ impl<R: NetworkRuntime> NetworkController<R> {
             (None, None, Some(left), Some(right)) => CommandKind::Pulses { left, right },
             _ => return Err(ArtifactError::Wiring("controller outputs must be offsets, or both pulse widths")),
         };
-        Ok(NetworkController { runtime, sources, command })
+        Ok(NetworkController { runtime, inputs, command })
     }
 
     /// The runtime (for its network and activity).
@@ -235,8 +267,7 @@ impl<R: NetworkRuntime> NetworkController<R> {
 
 impl<R: NetworkRuntime> Controller for NetworkController<R> {
     fn command(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Command {
-        let inputs = self.runtime.network().inputs();
-        let input = assemble(&self.sources[..inputs], estimate, imu, references);
+        let input = self.inputs.assemble(estimate, imu, references);
         let mut output = [0.0_f32; MAX_IO];
         self.runtime.step(&input, &mut output);
         match self.command {
@@ -252,6 +283,7 @@ impl<R: NetworkRuntime> Controller for NetworkController<R> {
 
     fn reset(&mut self) {
         self.runtime.reset();
+        self.inputs.reset();
     }
 }
 
@@ -405,8 +437,8 @@ mod tests {
         let artifact = buffer.parse().unwrap();
         let (e, c) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
         let onboard = artifact.onboard();
-        let estimator = NetworkEstimator::new(EventSnn::new(e, LifArrays::new()).unwrap(), onboard.sample_period_s());
-        let controller = NetworkController::new(EventSnn::new(c, LifArrays::new()).unwrap());
+        let estimator = NetworkEstimator::new(EventSnn::new(e, LifArrays::new()).unwrap(), onboard);
+        let controller = NetworkController::new(EventSnn::new(c, LifArrays::new()).unwrap(), onboard);
         Cascade::new(estimator.unwrap(), controller.unwrap(), onboard)
     }
 
@@ -570,12 +602,35 @@ mod tests {
     }
 
     #[test]
+    fn inputs_assemble_from_the_sample_the_estimate_and_the_heading_filter() {
+        let onboard = airpulse();
+        let sources = [Source::Gyro(2), Source::HeadingRate, Source::Pitch, Source::YawError];
+        let mut assembly = InputAssembly::new(&sources, &onboard);
+        let mut heading = KinematicHeading::new(onboard.mounting, onboard.sample_period_s());
+        let estimate = Estimate { attitude_deg: [1.0, -20.0, 170.0] };
+        let references = References { pitch_deg: None, yaw_deg: Some(-170.0) };
+        for k in 0..50 {
+            let sample = clean(k);
+            let input = assembly.assemble(&estimate, &sample, &references);
+            assert_eq!(input[..4], [sample.gyro_dps[2], heading.update(&sample), -20.0, 20.0], "step {k}");
+            assert!(input[4..].iter().all(|x| *x == 0.0));
+        }
+        // A reset forgets the filter's attitude: it starts again from the next sample.
+        assembly.reset();
+        let mut fresh = KinematicHeading::new(onboard.mounting, onboard.sample_period_s());
+        let sample = clean(7);
+        assert_eq!(assembly.assemble(&estimate, &sample, &references)[1], fresh.update(&sample));
+        // Networks that do not read it keep no filter.
+        assert!(InputAssembly::new(&sources[..1], &onboard).heading.is_none());
+    }
+
+    #[test]
     fn controllers_reading_what_the_cascade_does_not_produce_are_refused() {
         for channel in [Channel::YawRate, Channel::YawRateSlow, Channel::OffsetPitch, Channel::PwmLeft] {
             let spec = controller_spec(vec![Channel::RefPitch, channel]);
             let buffer = ArtifactBuf::new(&build(&airpulse(), &[estimator_spec(), spec]));
             let c = buffer.parse().unwrap().controller().unwrap();
-            let refused = NetworkController::new(EventSnn::new(c, LifArrays::<5>::new()).unwrap()).err();
+            let refused = NetworkController::new(EventSnn::new(c, LifArrays::<5>::new()).unwrap(), &airpulse()).err();
             assert_eq!(refused, Some(ArtifactError::UnavailableInput(channel)));
         }
         // An estimator reading a non-IMU channel.
@@ -583,7 +638,7 @@ mod tests {
         spec.input_channels[0] = Channel::Pitch;
         let buffer = ArtifactBuf::new(&build(&airpulse(), &[spec]));
         let e = buffer.parse().unwrap().estimator().unwrap();
-        let refused = NetworkEstimator::new(EventSnn::new(e, LifArrays::<4>::new()).unwrap(), 0.01).err();
+        let refused = NetworkEstimator::new(EventSnn::new(e, LifArrays::<4>::new()).unwrap(), &airpulse()).err();
         assert!(matches!(refused, Some(ArtifactError::Wiring(_))));
     }
 }

@@ -25,6 +25,9 @@ pub enum Channel {
     PwmRight = 17,
     /// The yaw rate without the wingbeat's oscillation (yaw change over the last wingbeat).
     YawRateSlow = 18,
+    /// The heading rate the IMU implies through the Euler-rate kinematics
+    /// ([`crate::heading`]).
+    HeadingRateImu = 19,
 }
 
 impl Channel {
@@ -33,7 +36,7 @@ impl Channel {
         [Channel::GyroX, Channel::GyroY, Channel::GyroZ, Channel::AccX, Channel::AccY, Channel::AccZ];
 
     /// Every channel, in code order.
-    pub const ALL: [Channel; 18] = [
+    pub const ALL: [Channel; 19] = [
         Channel::GyroX,
         Channel::GyroY,
         Channel::GyroZ,
@@ -52,6 +55,7 @@ impl Channel {
         Channel::PwmLeft,
         Channel::PwmRight,
         Channel::YawRateSlow,
+        Channel::HeadingRateImu,
     ];
 
     /// The channel of a code.
@@ -80,6 +84,7 @@ impl Channel {
             Channel::PwmLeft => "pwm_left_us",
             Channel::PwmRight => "pwm_right_us",
             Channel::YawRateSlow => "yaw_rate_slow_dps",
+            Channel::HeadingRateImu => "heading_rate_imu_dps",
         }
     }
 

@@ -29,6 +29,7 @@ pub mod failsafe;
 pub mod fixed;
 pub mod flight;
 pub mod gyro_bias;
+pub mod heading;
 pub mod madgwick;
 pub mod mounting;
 pub mod onboard;

@@ -178,7 +178,7 @@ fn main() {
         for (i, flight) in flights.iter().enumerate() {
             let sequence = case
                 .data
-                .sequence(flight, &format!("{i}"), &inputs, &targets)
+                .sequence(flight, &format!("{i}"), &inputs, &targets, &config.stack.onboard())
                 .expect("simulated flights have every channel");
             let start = 300;
             x.extend_from_slice(&sequence.inputs[start * inputs.len()..(start + case.steps) * inputs.len()]);

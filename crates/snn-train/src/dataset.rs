@@ -18,6 +18,8 @@ use std::path::{Path, PathBuf};
 use datagen::dataset::{Manifest, Split};
 use datagen::log::{Column, FlightLog};
 use serde::{Deserialize, Serialize};
+use snn_infer::heading::KinematicHeading;
+use snn_infer::onboard::OnboardConfig;
 
 use crate::error::{Error, Result};
 
@@ -104,6 +106,9 @@ pub enum Channel {
     /// the flight's wingbeat ([`datagen::wingbeat::period_rows`]); the first rows use what
     /// precedes them.
     YawRateSlow,
+    /// `heading_rate_imu_dps`: the heading rate the IMU implies, as the onboard cascade
+    /// computes it ([`snn_infer::heading`]) at the dataset's mounting and rate.
+    HeadingRateImu,
 }
 
 impl Channel {
@@ -112,13 +117,15 @@ impl Channel {
         match name {
             "yaw_error_deg" => return Some(Channel::YawError),
             "yaw_rate_slow_dps" => return Some(Channel::YawRateSlow),
+            "heading_rate_imu_dps" => return Some(Channel::HeadingRateImu),
             _ => {}
         }
         Column::from_name(name).filter(|c| *c != Column::GapSteps).map(Channel::Column)
     }
 
-    /// The channel's values over a flight, if the flight has what it needs.
-    pub fn values(self, log: &FlightLog) -> Option<Vec<f32>> {
+    /// The channel's values over a flight, if the flight has what it needs; `onboard` is the
+    /// stack the flight's labels were computed with (its mounting and rate).
+    pub fn values(self, log: &FlightLog, onboard: &OnboardConfig) -> Option<Vec<f32>> {
         match self {
             Channel::Column(column) => log.get(column).map(<[f32]>::to_vec),
             Channel::YawError => {
@@ -126,6 +133,13 @@ impl Channel {
                 Some(reference.iter().zip(yaw).map(|(r, y)| snn_infer::angle::wrap_deg(r - y)).collect())
             }
             Channel::YawRateSlow => slow_yaw_rate(log),
+            Channel::HeadingRateImu => {
+                for column in [Column::GyroX, Column::GyroY, Column::GyroZ, Column::AccX, Column::AccY, Column::AccZ] {
+                    log.get(column)?;
+                }
+                let mut heading = KinematicHeading::new(onboard.mounting, onboard.sample_period_s());
+                Some((0..log.len()).map(|k| heading.update(&log.imu(k))).collect())
+            }
         }
     }
 }
@@ -344,6 +358,7 @@ impl DataConfig {
             ));
         }
         let manifest = Manifest::load(dataset_dir)?;
+        let onboard = manifest.stack.onboard();
         let mut set = WindowSet {
             sequences: Vec::new(),
             windows: Vec::new(),
@@ -359,7 +374,7 @@ impl DataConfig {
                 Some(recorded) => format!("{} ({})", entry.file, recorded.source),
                 None => entry.file.clone(),
             };
-            match self.sequence(&log, &name, &inputs, &targets) {
+            match self.sequence(&log, &name, &inputs, &targets, &onboard) {
                 Ok(sequence) if sequence.steps < set.window_steps => {
                     set.skipped.push((name, Unused::Short(sequence.steps)))
                 }
@@ -370,20 +385,22 @@ impl DataConfig {
         Ok(set)
     }
 
-    /// A flight's scaled channels, or the name of a channel it lacks.
+    /// A flight's scaled channels, or the name of a channel it lacks (`onboard`: see
+    /// [`Channel::values`]).
     pub fn sequence(
         &self,
         log: &FlightLog,
         name: &str,
         inputs: &[Channel],
         targets: &[Channel],
+        onboard: &OnboardConfig,
     ) -> std::result::Result<Sequence, String> {
         let interleave =
             |channels: &[Channel], names: &[String], scale: &[f32]| -> std::result::Result<Vec<f32>, String> {
                 let columns: Vec<Vec<f32>> = channels
                     .iter()
                     .zip(names)
-                    .map(|(c, name)| c.values(log).ok_or_else(|| name.clone()))
+                    .map(|(c, name)| c.values(log, onboard).ok_or_else(|| name.clone()))
                     .collect::<std::result::Result<_, _>>()?;
                 let mut out = Vec::with_capacity(log.len() * channels.len());
                 for k in 0..log.len() {
@@ -473,6 +490,10 @@ mod tests {
         // 3.125 Hz at 100 Hz: a wingbeat of exactly 32 rows. Yaw turns at 40 °/s through ±180°
         // with a 3° wingbeat wobble; the slow rate is 40 °/s once a whole period precedes.
         let (n, dt) = (300, 0.01_f64);
+        let stack: snn_infer::stack::StackConfig =
+            datagen::config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/stack.toml"), &[])
+                .unwrap();
+        let onboard = stack.onboard();
         let mut log = FlightLog::new((0..n).map(|k| k as f64 * dt).collect());
         let phase = |k: usize| (std::f64::consts::TAU * 3.125 * k as f64 * dt) as f32;
         log.set(Column::GapSteps, vec![0.0; n]);
@@ -484,7 +505,7 @@ mod tests {
                 .map(|k| snn_infer::angle::wrap_deg(150.0 + 40.0 * (k as f64 * dt) as f32 + 3.0 * phase(k).sin()))
                 .collect(),
         );
-        let rate = Channel::from_name("yaw_rate_slow_dps").unwrap().values(&log).unwrap();
+        let rate = Channel::from_name("yaw_rate_slow_dps").unwrap().values(&log, &onboard).unwrap();
         assert_eq!(rate[0], 0.0);
         for (k, r) in rate.iter().enumerate().skip(32) {
             assert!((r - 40.0).abs() < 1e-2, "row {k}: {r}");
@@ -496,7 +517,7 @@ mod tests {
         for column in [Column::GyroX, Column::GyroY, Column::GyroZ] {
             log.set(column, beat.clone());
         }
-        assert_eq!(Channel::YawRateSlow.values(&log).unwrap(), rate);
+        assert_eq!(Channel::YawRateSlow.values(&log, &onboard).unwrap(), rate);
         log.set(Column::GyroY, vec![0.0; n]);
         log.set(Column::GyroX, vec![0.0; n]);
         log.set(Column::GyroZ, vec![0.0; n]);

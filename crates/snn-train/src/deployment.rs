@@ -81,7 +81,7 @@ pub fn onboard_cascade<'a>(artifact: &Artifact<'a>, origin: &Path) -> Result<Hos
         })
     };
     let onboard = artifact.onboard();
-    let estimator = NetworkEstimator::new(runtime(e)?, onboard.sample_period_s()).map_err(bad)?;
-    let controller = NetworkController::new(runtime(c)?).map_err(bad)?;
+    let estimator = NetworkEstimator::new(runtime(e)?, onboard).map_err(bad)?;
+    let controller = NetworkController::new(runtime(c)?, onboard).map_err(bad)?;
     Ok(Cascade::new(estimator, controller, onboard))
 }

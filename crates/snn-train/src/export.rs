@@ -20,10 +20,11 @@ use burn::tensor::{Tensor, TensorData};
 use datagen::atomic::write_atomically;
 use datagen::log::{Column, FlightLog};
 use snn_infer::artifact::{self, ArtifactBuf, LayerSpec, MAX_IO, NetworkSpec};
-use snn_infer::cascade::Source;
+use snn_infer::cascade::{InputAssembly, Source};
 use snn_infer::channel::Channel;
 use snn_infer::fixed::{FixedDenseSnn, FixedEventSnn};
 use snn_infer::flight::{Estimate, References};
+use snn_infer::onboard::OnboardConfig;
 use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifStorage, LifVecs, NetworkRuntime};
 use snn_infer::stack::StackConfig;
 use snn_infer::yaw::YawIntegrator;
@@ -196,15 +197,15 @@ pub fn parity_vector(
     estimator: (&Resolved, &Network),
     controller: Option<(&Resolved, &Network)>,
     log: &FlightLog,
-    sample_period_s: f32,
+    onboard: &OnboardConfig,
 ) -> Result<Parity> {
     let steps = log.len();
     let estimator_sources = input_sources(estimator.0, true)?;
+    let mut assembly = InputAssembly::new(&estimator_sources, onboard);
     let mut inputs = Vec::with_capacity(steps * estimator_sources.len());
     for k in 0..steps {
-        let sample = log.imu(k);
-        let none = Estimate::default();
-        inputs.extend(estimator_sources.iter().map(|s| s.value(&none, &sample, &References::default())));
+        let input = assembly.assemble(&Estimate::default(), &log.imu(k), &References::default());
+        inputs.extend_from_slice(&input[..estimator_sources.len()]);
     }
     let estimator_trace = burn_trace(estimator.0, estimator.1, inputs, steps);
     let Some((controller_config, controller_model)) = controller else {
@@ -223,13 +224,14 @@ pub fn parity_vector(
     };
     let no = estimator_trace.output_count;
     let controller_sources = input_sources(controller_config, false)?;
-    let mut yaw = YawIntegrator::new(0.0, sample_period_s);
+    let mut assembly = InputAssembly::new(&controller_sources, onboard);
+    let mut yaw = YawIntegrator::new(0.0, onboard.sample_period_s());
     let mut controller_inputs = Vec::with_capacity(steps * controller_sources.len());
     for k in 0..steps {
         let y = &estimator_trace.outputs[k * no..(k + 1) * no];
         let estimate = Estimate { attitude_deg: [y[roll], y[pitch], yaw.update(y[rate])] };
-        let (sample, refs) = (log.imu(k), log.references(k));
-        controller_inputs.extend(controller_sources.iter().map(|s| s.value(&estimate, &sample, &refs)));
+        let input = assembly.assemble(&estimate, &log.imu(k), &log.references(k));
+        controller_inputs.extend_from_slice(&input[..controller_sources.len()]);
     }
     let controller_trace = burn_trace(controller_config, controller_model, controller_inputs, steps);
     Ok(Parity { steps, estimator: estimator_trace, controller: Some(controller_trace) })
@@ -712,7 +714,7 @@ pub fn nir_paths(path: &Path, networks: usize) -> Vec<PathBuf> {
 
 /// The first test flight of `resolved`'s dataset that has every channel of both networks and
 /// at least [`PARITY_STEPS`] rows.
-fn default_flight(configs: &[&Resolved]) -> Result<(String, FlightLog)> {
+fn default_flight(configs: &[&Resolved], onboard: &OnboardConfig) -> Result<(String, FlightLog)> {
     let first = configs[0];
     let dataset = &first.datasets[0];
     let manifest = datagen::dataset::Manifest::load(&dataset.path)?;
@@ -725,7 +727,7 @@ fn default_flight(configs: &[&Resolved]) -> Result<(String, FlightLog)> {
                 d.inputs
                     .iter()
                     .chain(&d.targets)
-                    .all(|n| crate::dataset::Channel::from_name(n).is_some_and(|ch| ch.values(&log).is_some()))
+                    .all(|n| crate::dataset::Channel::from_name(n).is_some_and(|ch| ch.values(&log, onboard).is_some()))
             });
         if usable {
             return Ok((entry.file.clone(), log));
@@ -773,7 +775,7 @@ pub fn export(
     }
     let (flight_name, log) = match options.flight {
         Some(path) => (path.display().to_string(), FlightLog::read(path)?),
-        None => default_flight(&configs)?,
+        None => default_flight(&configs, &stack.onboard())?,
     };
     if log.len() < PARITY_STEPS {
         return Err(Error::file(
@@ -782,7 +784,7 @@ pub fn export(
         ));
     }
     let parity_of = |models: &[Network]| {
-        parity_vector((estimator, &models[0]), controller.zip(models.get(1)), &log, stack.sample_period_s())
+        parity_vector((estimator, &models[0]), controller.zip(models.get(1)), &log, &stack.onboard())
     };
     let specs_of = |models: &[Network]| -> Result<Vec<NetworkSpec>> {
         configs.iter().zip(models).map(|(config, model)| network_spec(config, model)).collect()

@@ -239,9 +239,11 @@ pub fn evaluate_flights(
     let c = &resolved.config;
     let (inputs, targets) = c.data.validate(&resolved.path)?;
     let model = model.valid();
+    // Channels derived onboard are computed at the primary dataset's mounting and rate.
+    let onboard = datagen::dataset::Manifest::load(&resolved.datasets[0].path)?.stack.onboard();
     let mut results = Vec::with_capacity(flights.len());
     for (name, log) in flights {
-        let sequence = match c.data.sequence(log, name, &inputs, &targets) {
+        let sequence = match c.data.sequence(log, name, &inputs, &targets, &onboard) {
             Ok(sequence) => sequence,
             Err(missing) => {
                 results.push((name.clone(), Err(missing)));

@@ -49,14 +49,15 @@ fn trained(config: &str, name: &str) -> Resolved {
     trained_with(config, name, "")
 }
 
-/// Trains one epoch of `config` with `extra` TOML appended, on the 30 s dataset.
+/// Trains one epoch of `config` on the 30 s dataset, with `extra` TOML appended to its `[data]`
+/// table (keys of it first, then any other tables).
 fn trained_with(config: &str, name: &str, extra: &str) -> Resolved {
     let dir = std::env::temp_dir().join(format!("snn-export-test-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("train.toml");
     let text = format!(
-        "extends = {:?}\nout = {:?}\nepochs = 1\n{extra}\n[data]\ndataset = {:?}\n",
+        "extends = {:?}\nout = {:?}\nepochs = 1\n[data]\ndataset = {:?}\n{extra}\n",
         repo().join("configs").join(config).to_string_lossy(),
         dir.join("run").to_string_lossy(),
         dataset().to_string_lossy()
@@ -221,6 +222,44 @@ fn spiking_cascade_exports_and_every_runtime_matches() {
     let controller = trained("ctrl-pitch-quick.toml", "ctrl");
     let out = std::env::temp_dir().join(format!("snn-export-test-{}/spiking.snn", std::process::id()));
     check(&estimator, &controller, &out, true);
+}
+
+#[test]
+fn an_estimator_reading_the_imu_heading_rate_exports_and_reads_what_it_trained_on() {
+    let estimator = trained_with(
+        "est-quick.toml",
+        "est-heading",
+        "inputs = [\"gyro_x_dps\", \"gyro_y_dps\", \"gyro_z_dps\", \"acc_x_g\", \"acc_y_g\", \"acc_z_g\", \"heading_rate_imu_dps\"]\n\
+         input_scale = [0.002, 0.002, 0.002, 0.5, 0.5, 0.5, 0.01]",
+    );
+    let controller = trained("ctrl-pitch-quick.toml", "ctrl-heading");
+    let out = std::env::temp_dir().join(format!("snn-export-test-{}/heading.snn", std::process::id()));
+    // Every runtime and the onboard cascade, whose estimator filters the IMU itself, match the
+    // trained network spike for spike.
+    check(&estimator, &controller, &out, true);
+    // And the exporter's reference inputs are the channel the network was trained on: the
+    // dataset loader's, over the same flight.
+    let report = export_cascade(&estimator, &controller, &out, ExportOptions::default()).unwrap();
+    let parity = std::fs::read_to_string(&report.parity).unwrap();
+    let mut lines = parity.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = header.iter().position(|h| *h == "est_in_heading_rate_imu_dps").unwrap();
+    let exported: Vec<f32> = lines.map(|l| l.split(',').nth(column).unwrap().parse().unwrap()).collect();
+    let manifest = datagen::dataset::Manifest::load(&dataset()).unwrap();
+    let entry = manifest.flights.iter().find(|f| f.split == datagen::dataset::Split::Test).unwrap();
+    let log = datagen::log::FlightLog::read(&dataset().join(&entry.file)).unwrap();
+    let trained_on = snn_train::dataset::Channel::HeadingRateImu.values(&log, &stack().onboard()).unwrap();
+    assert_eq!(exported.len(), report.results[0].steps);
+    assert_eq!(exported, trained_on[..exported.len()]);
+    // A heading rate, not a copy of the gyro: over the flight it turns as the labelled yaw
+    // does, where the gyro's z reads the wingbeat's coning besides.
+    let yaw = log.get(datagen::log::Column::Yaw).unwrap();
+    let turned_deg: f64 = (1..log.len()).map(|k| f64::from(snn_infer::angle::wrap_deg(yaw[k] - yaw[k - 1]))).sum();
+    let heading_dps = turned_deg / (log.time_s()[log.len() - 1] - log.time_s()[0]);
+    let mean = |v: &[f32]| v[1..].iter().map(|x| f64::from(*x)).sum::<f64>() / (v.len() - 1) as f64;
+    let gyro_z = log.get(datagen::log::Column::GyroZ).unwrap();
+    let (ours, gyro) = ((mean(&trained_on) - heading_dps).abs(), (mean(gyro_z) - heading_dps).abs());
+    assert!(gyro > 5.0 && ours < 0.5 * gyro, "mean error {ours:.2} °/s, the gyro's {gyro:.2} °/s");
 }
 
 #[test]

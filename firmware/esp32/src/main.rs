@@ -241,8 +241,8 @@ fn build_cascade() -> Result<(SnnCascade, OnboardConfig, References), ArtifactEr
         return Err(ArtifactError::Malformed("network count"));
     };
     let onboard = *artifact.onboard();
-    let e = NetworkEstimator::new(Snn::new(estimator, LifArrays::new())?, onboard.sample_period_s())?;
-    let c = NetworkController::new(Snn::new(controller, LifArrays::new())?)?;
+    let e = NetworkEstimator::new(Snn::new(estimator, LifArrays::new())?, &onboard)?;
+    let c = NetworkController::new(Snn::new(controller, LifArrays::new())?, &onboard)?;
     let reads = |channel: Channel| controller.input_channels().contains(&channel);
     let references = References {
         pitch_deg: reads(Channel::RefPitch).then_some(0.0),

@@ -220,13 +220,14 @@ fn main() -> ! {
             type Dense<'a, const N: usize> = $dense<'a, LifArrays<N, $value>>;
             macro_rules! cascade {
                 ($runtime:ident) => {{
-                    let e = NetworkEstimator::new(
-                        $runtime::<$est_n>::new(estimator, LifArrays::new()).unwrap(),
-                        onboard.sample_period_s(),
+                    let e =
+                        NetworkEstimator::new($runtime::<$est_n>::new(estimator, LifArrays::new()).unwrap(), &onboard)
+                            .unwrap();
+                    let c = NetworkController::new(
+                        $runtime::<$ctrl_n>::new(controller, LifArrays::new()).unwrap(),
+                        &onboard,
                     )
                     .unwrap();
-                    let c = NetworkController::new($runtime::<$ctrl_n>::new(controller, LifArrays::new()).unwrap())
-                        .unwrap();
                     Cascade::new(e, c, &onboard)
                 }};
             }
@@ -302,13 +303,11 @@ fn main() -> ! {
         let artifact = Artifact::parse(&ANN_BLOB.0).unwrap();
         let (estimator, controller) = (artifact.estimator().unwrap(), artifact.controller().unwrap());
         let onboard = artifact.onboard();
-        let e = NetworkEstimator::new(
-            DenseAnn::new(estimator, AnnArrays::<ANN_EST_NEURONS>::new()).unwrap(),
-            onboard.sample_period_s(),
-        )
-        .unwrap();
+        let e = NetworkEstimator::new(DenseAnn::new(estimator, AnnArrays::<ANN_EST_NEURONS>::new()).unwrap(), onboard)
+            .unwrap();
         let c =
-            NetworkController::new(DenseAnn::new(controller, AnnArrays::<ANN_CTRL_NEURONS>::new()).unwrap()).unwrap();
+            NetworkController::new(DenseAnn::new(controller, AnnArrays::<ANN_CTRL_NEURONS>::new()).unwrap(), onboard)
+                .unwrap();
         let mut ann = Cascade::new(e, c, onboard);
         hprintln!("ANN cascade: artifact {} B in flash", ANN_BLOB.0.len());
         let ram = size_of::<

@@ -104,11 +104,8 @@ pub fn cascade_cost(deployed: &Deployed, repetitions: usize) -> Result<CascadeCo
     macro_rules! cascade {
         ($runtime:ident, $storage:ident) => {
             || {
-                let e = NetworkEstimator::new(
-                    $runtime::new(estimator, $storage::new(ne)).unwrap(),
-                    onboard.sample_period_s(),
-                );
-                let c = NetworkController::new($runtime::new(controller, $storage::new(nc)).unwrap());
+                let e = NetworkEstimator::new($runtime::new(estimator, $storage::new(ne)).unwrap(), onboard);
+                let c = NetworkController::new($runtime::new(controller, $storage::new(nc)).unwrap(), onboard);
                 Cascade::new(e.unwrap(), c.unwrap(), onboard)
             }
         };
