@@ -62,6 +62,13 @@ fn channels(resolved: &Resolved, names: &[String], key: &str) -> Result<Vec<Chan
 /// channel it does not produce onboard, or — for an estimator — one that is not the IMU's.
 pub fn input_sources(resolved: &Resolved, estimator: bool) -> Result<Vec<Source>> {
     let names = &resolved.config.data.inputs;
+    if names.len() > MAX_IO {
+        return Err(Error::key(
+            &resolved.path,
+            "data.inputs",
+            format!("{} channels: an onboard network reads at most {MAX_IO}", names.len()),
+        ));
+    }
     let channels = channels(resolved, names, "inputs")?;
     channels
         .iter()

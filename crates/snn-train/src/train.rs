@@ -314,6 +314,17 @@ fn load_checkpoint(path: &Path, resolved: &Resolved, template: Network) -> Resul
     }
     let text = String::from_utf8(blocks[0].clone()).map_err(|_| corrupt("state is not text"))?;
     let state: RunState = toml::from_str(&text).map_err(|e| Error::file(path, format!("bad run state: {e}")))?;
+    // Burn cannot load a record into a network of other shapes (it panics): say so first.
+    let trained = toml::from_str(&state.config).ok().and_then(|c| network_shape(&c));
+    let described = toml::Value::try_from(&resolved.config).ok().and_then(|c| network_shape(&c));
+    if let (Some(trained), Some(described)) = (trained, described)
+        && trained != described
+    {
+        return Err(Error::file(
+            path,
+            format!("a checkpoint of {trained}, but {} describes {described}", resolved.path.display()),
+        ));
+    }
     let record = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(blocks[1].clone()))
         .map_err(|e| Error::file(path, format!("bad model record: {e:?}")))?;
     let model = template.load_record(record);
@@ -604,6 +615,22 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
 /// The config as far as it defines the run: everything but what may change on a resume
 /// (more epochs, in either phase; a lower learning rate or another divergence limit after a
 /// divergence).
+/// `"a spiking network 6 → [150, 150] → 3"` of a config (as TOML), if it has those keys.
+fn network_shape(config: &toml::Value) -> Option<String> {
+    let (data, model) = (config.get("data")?, config.get("model")?);
+    let count = |key: &str| data.get(key).and_then(toml::Value::as_array).map(Vec::len);
+    let hidden: Vec<i64> =
+        model.get("hidden")?.as_array()?.iter().map(toml::Value::as_integer).collect::<Option<_>>()?;
+    let recurrent = model.get("recurrent")?.as_array()?;
+    let neuron = model.get("neuron")?.as_str()?;
+    Some(format!(
+        "a {neuron} network {} → {hidden:?} (recurrent {recurrent:?}) → {}",
+        count("inputs")?,
+        count("targets")?,
+        recurrent = recurrent.iter().filter_map(toml::Value::as_bool).collect::<Vec<_>>()
+    ))
+}
+
 fn run_identity(resolved: &Resolved) -> Result<String> {
     let mut c = resolved.config.clone();
     c.epochs = 0;

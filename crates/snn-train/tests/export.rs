@@ -296,6 +296,33 @@ fn a_channel_without_an_onboard_source_is_refused() {
 }
 
 #[test]
+fn more_inputs_than_an_onboard_network_reads_are_refused() {
+    let estimator = trained("est-quick.toml", "est-wide");
+    let mut config = estimator.clone();
+    config.config.data.inputs = vec!["gyro_x_dps".to_owned(); snn_infer::artifact::MAX_IO + 1];
+    let out = std::env::temp_dir().join(format!("snn-export-test-{}/wide.snn", std::process::id()));
+    let error = export(&config, None, Which::Best, &out, &stack(), ExportOptions::default()).unwrap_err().to_string();
+    assert!(error.contains("key `data.inputs`: 17 channels: an onboard network reads at most 16"), "{error}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_checkpoint_of_another_network_is_refused_naming_both_shapes() {
+    let estimator = trained("est-quick.toml", "est-reshaped");
+    let mut config = estimator.clone();
+    config.config.data.inputs.push("heading_rate_imu_dps".to_owned());
+    config.config.data.input_scale.push(0.01);
+    let out = std::env::temp_dir().join(format!("snn-export-test-{}/reshaped.snn", std::process::id()));
+    let error = export(&config, None, Which::Best, &out, &stack(), ExportOptions::default()).unwrap_err().to_string();
+    assert!(
+        error.contains("a checkpoint of a spiking network 6 → [32, 32] (recurrent [false, true]) → 3, but")
+            && error.contains("describes a spiking network 7 → [32, 32] (recurrent [false, true]) → 3"),
+        "{error}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
 fn a_controller_input_the_cascade_does_not_produce_is_refused() {
     let estimator = trained("est-quick.toml", "est-unfed");
     let controller = trained("ctrl-pitch-quick.toml", "ctrl-unfed");
