@@ -284,42 +284,42 @@ fn ann_cascade_exports_and_matches() {
     assert!(!quantized.exists() && out.exists());
 }
 
+/// The error of exporting the quick estimator (trained as `name`) after `edit` changes its
+/// config; the export writes nothing.
+fn refused_export(name: &str, edit: impl FnOnce(&mut Resolved)) -> String {
+    let mut config = trained("est-quick.toml", name);
+    edit(&mut config);
+    let out = std::env::temp_dir().join(format!("snn-export-test-{}/{name}.snn", std::process::id()));
+    let error = export(&config, None, Which::Best, &out, &stack(), ExportOptions::default()).unwrap_err().to_string();
+    assert!(!out.exists());
+    error
+}
+
 #[test]
 fn a_channel_without_an_onboard_source_is_refused() {
-    let estimator = trained("est-quick.toml", "est-truth");
-    let mut config = estimator.clone();
-    config.config.data.targets[0] = "true_roll_deg".to_owned();
-    let out = std::env::temp_dir().join(format!("snn-export-test-{}/bad.snn", std::process::id()));
-    let error = export(&config, None, Which::Best, &out, &stack(), ExportOptions::default()).unwrap_err().to_string();
+    let error = refused_export("est-truth", |c| c.config.data.targets[0] = "true_roll_deg".to_owned());
     assert!(error.contains("key `data.targets[0]`: \"true_roll_deg\" cannot be wired onboard"), "{error}");
-    assert!(!out.exists());
 }
 
 #[test]
 fn more_inputs_than_an_onboard_network_reads_are_refused() {
-    let estimator = trained("est-quick.toml", "est-wide");
-    let mut config = estimator.clone();
-    config.config.data.inputs = vec!["gyro_x_dps".to_owned(); snn_infer::artifact::MAX_IO + 1];
-    let out = std::env::temp_dir().join(format!("snn-export-test-{}/wide.snn", std::process::id()));
-    let error = export(&config, None, Which::Best, &out, &stack(), ExportOptions::default()).unwrap_err().to_string();
+    let error = refused_export("est-wide", |c| {
+        c.config.data.inputs = vec!["gyro_x_dps".to_owned(); snn_infer::artifact::MAX_IO + 1];
+    });
     assert!(error.contains("key `data.inputs`: 17 channels: an onboard network reads at most 16"), "{error}");
-    assert!(!out.exists());
 }
 
 #[test]
 fn a_checkpoint_of_another_network_is_refused_naming_both_shapes() {
-    let estimator = trained("est-quick.toml", "est-reshaped");
-    let mut config = estimator.clone();
-    config.config.data.inputs.push("heading_rate_imu_dps".to_owned());
-    config.config.data.input_scale.push(0.01);
-    let out = std::env::temp_dir().join(format!("snn-export-test-{}/reshaped.snn", std::process::id()));
-    let error = export(&config, None, Which::Best, &out, &stack(), ExportOptions::default()).unwrap_err().to_string();
+    let error = refused_export("est-reshaped", |c| {
+        c.config.data.inputs.push("heading_rate_imu_dps".to_owned());
+        c.config.data.input_scale.push(0.01);
+    });
     assert!(
         error.contains("a checkpoint of a spiking network 6 → [32, 32] (recurrent [false, true]) → 3, but")
             && error.contains("describes a spiking network 7 → [32, 32] (recurrent [false, true]) → 3"),
         "{error}"
     );
-    assert!(!out.exists());
 }
 
 #[test]
