@@ -1,6 +1,11 @@
 //! The signals a network reads or writes, by the code an artifact stores and the
 //! flight-log column (or derived channel) name a training config uses.
 
+/// One least significant bit of a 16-bit MEMS gyroscope at ±2000 °/s full scale, °/s.
+pub const GYRO_LSB_DPS: f32 = 1.0 / 16.4;
+/// One least significant bit of a 16-bit MEMS accelerometer at ±16 g full scale, g.
+pub const ACC_LSB_G: f32 = 1.0 / 2048.0;
+
 /// Signals a network reads or writes, by code.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
@@ -85,6 +90,16 @@ impl Channel {
             Channel::PwmRight => "pwm_right_us",
             Channel::YawRateSlow => "yaw_rate_slow_dps",
             Channel::HeadingRateImu => "heading_rate_imu_dps",
+        }
+    }
+
+    /// The resolution of the sensor behind an IMU channel, in the channel's unit (`None` for
+    /// every other channel): the scale of the perturbations a network must be robust to.
+    pub fn sensor_lsb(self) -> Option<f32> {
+        match self {
+            Channel::GyroX | Channel::GyroY | Channel::GyroZ => Some(GYRO_LSB_DPS),
+            Channel::AccX | Channel::AccY | Channel::AccZ => Some(ACC_LSB_G),
+            _ => None,
         }
     }
 

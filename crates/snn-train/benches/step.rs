@@ -9,13 +9,14 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
-use burn::tensor::Tensor;
+use burn::tensor::{Tensor, TensorData};
 use datagen::dataset::{DatasetConfig, FlightEntry, Group, Split, generate_flight};
 use snn_train::config::BackendKind;
+use snn_train::contraction::ContractionConfig;
 use snn_train::dataset::{Channel, DataConfig};
 use snn_train::loss::{LossConfig, SparsityConfig};
 use snn_train::model::{NetworkConfig, NeuronKind};
-use snn_train::train::batch_tensors;
+use snn_train::train::{batch_loss, batch_tensors};
 
 /// Counts live heap bytes and their high-water mark, to report each step's peak memory.
 struct Counting;
@@ -55,6 +56,8 @@ struct Case {
     threshold: f32,
     /// The spike-rate regulariser in the loss (the sparse networks train with one).
     sparsity: SparsityConfig,
+    /// Input noise, and the consistency term's second copy of the batch.
+    contraction: Option<ContractionConfig>,
 }
 
 fn data(inputs: &[&str], targets: &[&str], input_scale: &[f32], target_scale: &[f32]) -> DataConfig {
@@ -114,6 +117,7 @@ fn main() {
         backend,
         threshold: 1.0,
         sparsity: SparsityConfig::default(),
+        contraction: None,
     };
     for steps in [500, 1000, 2500] {
         cases.push(estimator_case("SNN estimator 6→150→150r→3", NeuronKind::Spiking, 150, steps, BackendKind::Flex));
@@ -137,6 +141,13 @@ fn main() {
     case.threshold = 3.5;
     case.sparsity = SparsityConfig { l1_weight: Vec::new(), target_rate: vec![0.10], excess_weight: vec![2.0] };
     cases.push(case);
+    // The quick start's windows with `[contraction]`: input noise alone (one forward), and
+    // the consistency term (the clean and the perturbed copy in one forward of twice the batch).
+    for (name, consistency_weight) in [("SNN est., input noise", 0.0), ("SNN est., noise + consistency", 1.0)] {
+        let mut case = estimator_case(name, NeuronKind::Spiking, 150, 1000, BackendKind::Flex);
+        case.contraction = Some(ContractionConfig { noise_lsb: [0.5, 4.0], consistency_weight });
+        cases.push(case);
+    }
     cases.push(estimator_case("SNN estimator (ndarray backend)", NeuronKind::Spiking, 150, 2500, BackendKind::Ndarray));
     cases.push(estimator_case("ANN estimator 6→150→150r→3", NeuronKind::Relu, 150, 2500, BackendKind::Flex));
     for hidden in [64, 256] {
@@ -161,6 +172,7 @@ fn main() {
             backend: BackendKind::Flex,
             threshold: 1.0,
             sparsity: SparsityConfig::default(),
+            contraction: None,
         });
     }
 
@@ -204,11 +216,15 @@ fn main() {
         for repetition in 0..4 {
             let (xt, yt) = batch_tensors(&batch, inputs.len(), targets.len(), &device);
             let started = Instant::now();
-            let forward = model.forward_with(xt, snn_train::model::Loop::Fused);
-            let mut value = loss.loss(forward.output, yt);
-            if let Some(penalty) = case.sparsity.penalty(&forward.hidden) {
-                value = value + penalty;
-            }
+            let noise = case.contraction.as_ref().map(|contraction| {
+                let lsb = snn_train::contraction::scaled_lsb(&case.data);
+                let noise = contraction.noise(&lsb, BATCH, case.steps, 1, 0, repetition);
+                (
+                    contraction,
+                    Tensor::<3>::from_data(TensorData::new(noise, [BATCH, case.steps, inputs.len()]), &device),
+                )
+            });
+            let (value, forward) = batch_loss(&model, xt, yt, None, &loss, &case.sparsity, noise);
             let grads = GradientsParams::from_grads(value.backward(), &model);
             model = optim.step(1e-4, model, grads);
             let elapsed = started.elapsed().as_secs_f64();

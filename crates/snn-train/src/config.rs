@@ -82,6 +82,9 @@ pub struct TrainConfig {
     /// of a config without it is what it was before the section existed).
     #[serde(default, skip_serializing_if = "SparsityConfig::is_unset")]
     pub sparsity: SparsityConfig,
+    /// Input noise and the consistency term (off when absent; not written out then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contraction: Option<crate::contraction::ContractionConfig>,
     pub optimizer: OptimizerConfig,
     /// A second phase after `epochs` (off when absent).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -180,6 +183,11 @@ impl TrainConfig {
         self.sparsity
             .validate(self.model.hidden.len(), spiking)
             .map_err(|e| Error::key(path, e.key, format!("must be {}", e.expected)))?;
+        if let Some(contraction) = &self.contraction {
+            contraction
+                .validate(&self.data)
+                .map_err(|(k, expected)| Error::key(path, k, format!("must be {expected}")))?;
+        }
         let o = &self.optimizer;
         if !(o.learning_rate.is_finite() && o.learning_rate > 0.0) {
             return key("optimizer.learning_rate", "finite and > 0");

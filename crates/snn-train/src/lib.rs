@@ -4,7 +4,8 @@
 //!
 //! - **The training library**: the networks ([`model`], their neurons in [`neuron`]),
 //!   the fused recurrent kernels they run on ([`kernel`], wrapped as autodiff operations
-//!   in [`fused`]), the windows they learn from ([`dataset`]), the loss ([`loss`]),
+//!   in [`fused`]), the windows they learn from ([`dataset`]), the loss ([`loss`]) and training
+//!   for robustness to sensor-resolution perturbations ([`contraction`]),
 //!   training by BPTT with its checkpoints ([`train`]) and run configs ([`config`]),
 //!   export to the snn-infer artifact with its parity proof ([`export`]; in fixed point through
 //!   [`quantize`]), NIR graphs in and out ([`nir`]), and a cascade as
@@ -31,6 +32,7 @@ pub fn keep_large_allocations() {
 }
 
 pub mod config;
+pub mod contraction;
 pub mod dataset;
 pub mod deployment;
 pub mod error;

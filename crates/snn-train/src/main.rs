@@ -114,6 +114,16 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
     },
+    /// How far an exported cascade's outputs move, free-running over a flight, under ±0.5 LSB
+    /// IMU noise and under 2^-11 rounding of its scaled inputs, and the share of spike
+    /// decisions kept.
+    Sensitivity {
+        /// Exported cascade (`snn-train export`).
+        artifact: PathBuf,
+        /// A parity flight (`.flight`) or a canonical flight log (CSV); default: the
+        /// artifact's parity flight beside it.
+        flight: Option<PathBuf>,
+    },
     /// Score a trained network (`--config`: on a split of each of its datasets, and on LOGs),
     /// or an exported cascade (`--artifact`: through snn-infer, on LOGs, against their onboard
     /// Madgwick and PID).
@@ -217,6 +227,7 @@ fn main() -> ExitCode {
                 (None, None) => unreachable!("clap requires --config or --artifact"),
             }
         }
+        Some(Command::Sensitivity { artifact, flight }) => sensitivity(&artifact, flight),
         Some(Command::ImportNir { nir, config, dt }) => import_nir(&nir, &config, dt),
         Some(Command::Export { estimator, controller, checkpoint, flight, stack, out, quantize, prune, nir }) => {
             let prune = prune.map(|share| PruneAt {
@@ -373,6 +384,18 @@ fn evaluate(config: &Path, checkpoint: &str, split: &str, logs: &[PathBuf]) -> s
             Err(missing) => println!("  {name}: not scored: lacks {missing}, which the network needs"),
         }
     }
+    Ok(())
+}
+
+fn sensitivity(artifact: &Path, flight: Option<PathBuf>) -> snn_train::error::Result<()> {
+    use snn_train::lab::evaluation::sensitivity;
+    let name = artifact.file_stem().map_or_else(|| "cascade".to_owned(), |s| s.to_string_lossy().into_owned());
+    let deployed = snn_train::deployment::Deployed::load(&name, artifact)?;
+    let flight = flight.unwrap_or_else(|| snn_train::export::flight_path(artifact));
+    let samples = sensitivity::flight_samples(&deployed, &flight)?;
+    let result = sensitivity::sensitivity(&deployed, &samples)?;
+    println!("{} over {} ({} steps)\n", artifact.display(), flight.display(), result.steps);
+    print!("{}", snn_train::lab::report::sensitivity_markdown(std::slice::from_ref(&result)));
     Ok(())
 }
 

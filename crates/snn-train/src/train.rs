@@ -139,6 +139,48 @@ fn clip_global_norm(model: &Network, grads: &mut GradientsParams, max_norm: f32)
     norm
 }
 
+/// One batch's training loss as the training loop computes it: `loss` (with the dataset's
+/// channel weights) on the forward of `x`, or with `contraction` its terms on `x` and `x` plus
+/// the batch's noise (scaled, `[batch, steps, inputs]`; see [`crate::contraction`]), plus the
+/// spike-rate penalty of the forward's hidden layers; and that forward.
+pub fn batch_loss(
+    model: &Network,
+    x: Tensor<3>,
+    y: Tensor<3>,
+    channel_weight: Option<&[f32]>,
+    loss: &crate::loss::LossConfig,
+    sparsity: &crate::loss::SparsityConfig,
+    contraction: Option<(&crate::contraction::ContractionConfig, Tensor<3>)>,
+) -> (Tensor<1>, crate::model::Forward) {
+    let (forward, task) = match contraction {
+        None => {
+            let forward = model.forward_with(x, Loop::Fused);
+            let task = loss.weighted_loss(forward.output.clone(), y, channel_weight);
+            (forward, task)
+        }
+        Some((contraction, noise)) if contraction.consistency_weight == 0.0 => {
+            let forward = model.forward_with(x + noise, Loop::Fused);
+            let task = loss.weighted_loss(forward.output.clone(), y, channel_weight);
+            (forward, task)
+        }
+        Some((contraction, noise)) => {
+            // Both copies in one forward, stacked on the batch.
+            let windows = x.dims()[0];
+            let perturbed = x.clone() + noise;
+            let forward = model.forward_with(Tensor::cat(vec![x, perturbed], 0), Loop::Fused);
+            let clean = forward.output.clone().narrow(0, 0, windows);
+            let moved = forward.output.clone().narrow(0, windows, windows);
+            let task = loss.weighted_loss(clean.clone(), y, channel_weight);
+            let term = crate::contraction::consistency(clean, moved, loss.warmup_steps);
+            (forward, task + term.mul_scalar(contraction.consistency_weight))
+        }
+    };
+    match sparsity.penalty(&forward.hidden) {
+        Some(penalty) => (task + penalty, forward),
+        None => (task, forward),
+    }
+}
+
 /// Loss and per-channel RMSE in physical units (rows after the loss warm-up) of a window set.
 pub fn evaluate(resolved: &Resolved, model: &Network, set: &WindowSet, device: &Device) -> SetEvaluation {
     let c = &resolved.config;
@@ -523,6 +565,7 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         tuned.config.optimizer.learning_rate = f.learning_rate;
     }
     let total_epochs = c.epochs + fine_tune.map_or(0, |f| f.epochs);
+    let input_lsb = crate::contraction::scaled_lsb(&c.data);
     for epoch in state.epochs_done..total_epochs {
         let phase = if epoch < c.epochs { resolved } else { &tuned };
         if epoch == c.epochs {
@@ -544,11 +587,14 @@ pub fn train(resolved: &Resolved, resume: bool, progress: &dyn Progress) -> Resu
         for (i, (dataset, chunk)) in batches.iter().enumerate() {
             let batch = train_sets[*dataset].batch(chunk);
             let (x, y) = batch_tensors(&batch, inputs, outputs, &device);
-            let forward = model.forward_with(x, Loop::Fused);
-            let mut loss = c.loss.weighted_loss(forward.output, y, train_sets[*dataset].loss_weight());
-            if let Some(penalty) = c.sparsity.penalty(&forward.hidden) {
-                loss = loss + penalty;
-            }
+            let noise = c.contraction.as_ref().map(|contraction| {
+                let noise = contraction.noise(&input_lsb, batch.batch, batch.steps, c.seed, epoch, i);
+                (
+                    contraction,
+                    Tensor::<3>::from_data(TensorData::new(noise, [batch.batch, batch.steps, inputs]), &device),
+                )
+            });
+            let (loss, _) = batch_loss(&model, x, y, train_sets[*dataset].loss_weight(), &c.loss, &c.sparsity, noise);
             let value = f64::from(loss.clone().into_scalar::<f32>());
             let diverged = match state.reference_loss {
                 Some(reference) => value > reference * f64::from(c.divergence_factor),
@@ -733,6 +779,50 @@ mod tests {
         // Deterministic per (seed, epoch).
         assert_eq!(batches, epoch_batches(&[(1.0, &a), (2.5, &b)], 3, 7, 0));
         assert_ne!(batches, epoch_batches(&[(1.0, &a), (2.5, &b)], 3, 7, 1));
+    }
+
+    #[test]
+    fn the_consistency_loss_is_the_clean_loss_plus_the_two_forwards_difference() {
+        use crate::contraction::{ContractionConfig, consistency};
+        use crate::loss::{LossConfig, SparsityConfig};
+        use crate::model::{NetworkConfig, NeuronKind};
+        let device = Device::flex();
+        let config = NetworkConfig {
+            neuron: NeuronKind::Spiking,
+            hidden: vec![12, 12],
+            recurrent: vec![false, true],
+            surrogate_slope: 30.0,
+            leak_init: [2.0, 0.5],
+            threshold_init: 0.3,
+        };
+        let model = config.init(2, 2, 5, &device);
+        let (batch, steps) = (3, 60);
+        let tensor = |values: Vec<f32>, channels: usize| {
+            Tensor::<3>::from_data(TensorData::new(values, [batch, steps, channels]), &device)
+        };
+        let x = tensor((0..batch * steps * 2).map(|k| (k as f32 * 0.21).sin() * 2.0).collect(), 2);
+        let y = tensor((0..batch * steps * 2).map(|k| (k as f32 * 0.05).cos()).collect(), 2);
+        let noise = tensor((0..batch * steps * 2).map(|k| 0.3 * (k as f32 * 1.7).sin()).collect(), 2);
+        let loss = LossConfig { warmup_steps: 10, huber_delta: 1.0, pearson_weight: 0.0, integral: None };
+        let sparsity = SparsityConfig::default();
+        let value = |contraction: Option<(&ContractionConfig, Tensor<3>)>| {
+            batch_loss(&model, x.clone(), y.clone(), None, &loss, &sparsity, contraction).0.into_scalar::<f32>()
+        };
+        // Independently: two forwards, one per copy.
+        let clean = model.forward_with(x.clone(), Loop::Fused).output;
+        let moved = model.forward_with(x.clone() + noise.clone(), Loop::Fused).output;
+        let clean_loss = loss.loss(clean.clone(), y.clone()).into_scalar::<f32>();
+        let difference = consistency(clean, moved.clone(), 10).into_scalar::<f32>();
+        assert!(difference > 0.0, "the noise must move the outputs for the test to mean anything");
+        let with_consistency = ContractionConfig { noise_lsb: [1.0, 1.0], consistency_weight: 2.5 };
+        let expected = clean_loss + 2.5 * difference;
+        let got = value(Some((&with_consistency, noise.clone())));
+        assert!((got - expected).abs() < 1e-5 * expected, "{got} against {expected}");
+        // Noise alone: the loss of the perturbed forward.
+        let noise_only = ContractionConfig { noise_lsb: [1.0, 1.0], consistency_weight: 0.0 };
+        let expected = loss.loss(moved, y.clone()).into_scalar::<f32>();
+        assert!((value(Some((&noise_only, noise))) - expected).abs() < 1e-6, "noise training");
+        assert_eq!(value(None), clean_loss);
     }
 
     #[test]

@@ -278,6 +278,9 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         "| 2.00 |",
         "| 4.00 |",
         "## Onboard cost",
+        "## Sensitivity to the sensor's resolution",
+        "| snn-pitch | ±0.5 LSB noise |",
+        "| ann-pitch | 2^-11 rounding |",
     ] {
         assert!(report.contains(title), "report lacks {title:?}:\n{report}");
     }
@@ -309,7 +312,12 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     let output = evaluate(&run.join("parity-flight.csv"));
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-    for row in ["| Estimation | Roll |", "| Estimation | Pitch (RLS-filtered) |", "| Control | Pitch offset |"] {
+    for row in [
+        "| Estimation | Roll |",
+        "| Estimation | Pitch (RLS-filtered) |",
+        "| Estimation | Yaw (from yaw rate, re-anchored per segment) |",
+        "| Control | Pitch offset |",
+    ] {
         assert!(stdout.contains(row), "{row} missing:\n{stdout}");
     }
     assert!(!stdout.contains("| Yaw offset |"), "{stdout}");
@@ -320,6 +328,29 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     let output = evaluate(Path::new("/nonexistent/log.csv"));
     assert!(!output.status.success());
     assert!(String::from_utf8_lossy(&output.stderr).contains("/nonexistent/log.csv"));
+
+    // `sensitivity` of an exported cascade over its parity flight (the default) and over a
+    // canonical log; a file that is neither is refused by name.
+    let sensitivity = |flight: Option<&Path>| {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_snn-train"));
+        command.current_dir(repo()).arg("sensitivity").arg(run.join("artifacts/snn-pitch.snn"));
+        command.args(flight).output().unwrap()
+    };
+    for flight in [None, Some(run.join("parity-flight.csv"))] {
+        let output = sensitivity(flight.as_deref());
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        for row in ["| snn-pitch | ±0.5 LSB noise |", "| snn-pitch | 2^-11 rounding |", "offset_pitch_deg (°)"] {
+            assert!(stdout.contains(row), "{row} missing:\n{stdout}");
+        }
+    }
+    let output = sensitivity(Some(&run.join("artifacts/snn-pitch.snn")));
+    assert!(!output.status.success());
+    assert!(
+        String::from_utf8_lossy(&output.stderr).contains("snn-pitch.snn"),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
 
     // Unchanged: everything is skipped.
     let loaded = LoadedPipeline::load(&config, &[]).unwrap();

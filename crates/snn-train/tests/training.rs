@@ -88,6 +88,28 @@ fn same_config_and_seed_give_bit_identical_weights() {
 }
 
 #[test]
+fn contraction_training_resumes_to_the_same_weights_and_moves_them() {
+    // Its noise comes from (seed, epoch, batch): one epoch, then a resume for the rest, gives
+    // the weights of the whole run; and the weights are not those of a run without it.
+    let extra = "[contraction]\nnoise_lsb = [0.5, 4.0]\nconsistency_weight = 1.0";
+    let (whole, staged, plain) =
+        (scratch("contraction-whole"), scratch("contraction-staged"), scratch("contraction-off"));
+    let (whole_path, staged_path, plain_path) = (config(&whole, extra), config(&staged, extra), config(&plain, ""));
+    for path in [&whole_path, &plain_path] {
+        let output = snn_train(&["--config", &path.to_string_lossy()]);
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    }
+    let staged_text = staged_path.to_string_lossy();
+    let first = snn_train(&["--config", &staged_text, "--set", "epochs=1", "--set", "fine_tune.epochs=0"]);
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    let rest = snn_train(&["--config", &staged_text, "--resume"]);
+    assert!(rest.status.success(), "{}", String::from_utf8_lossy(&rest.stderr));
+    let trained = |path: &Path, dir: &Path| weights(path, &checkpoint_paths(&dir.join("run")).0);
+    assert!(trained(&staged_path, &staged) == trained(&whole_path, &whole), "resumed: weights differ");
+    assert!(trained(&plain_path, &plain) != trained(&whole_path, &whole), "the contraction terms changed nothing");
+}
+
+#[test]
 fn readout_only_training_leaves_the_hidden_layers_as_they_started() {
     let dir = scratch("readout-only");
     // est-quick: two epochs, then one of fine-tuning from the best (a reload of the weights).
@@ -256,6 +278,11 @@ fn bad_configs_are_refused_before_training() {
             "[fine_tune]\nepochs = 1\nlearning_rate = 1e-4\n[fine_tune.integral]\nweight = [0.0, 0.0, 1.0]\nstep_s = -1.0",
             "key `fine_tune.integral.step_s`: must be finite and > 0",
         ),
+        (
+            "[contraction]\nnoise_lsb = [4.0, 0.5]",
+            "key `contraction.noise_lsb`: must be [low, high] with 0 ≤ low ≤ high and high > 0",
+        ),
+        ("[contraction]\nnoise_lsb = [0.5, 4.0]\nconsistency_weight = -1.0", "key `contraction.consistency_weight`"),
         (
             "[fine_tune]\nepochs = 1\nlearning_rate = 0.0\n[fine_tune.integral]\nweight = [0.0, 0.0, 1.0]\nstep_s = 0.01",
             "key `fine_tune.learning_rate`: must be finite and > 0",

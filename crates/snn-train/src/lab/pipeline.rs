@@ -32,6 +32,7 @@ use crate::lab::evaluation::closed_loop::{closed_loop_evaluation, entries};
 use crate::lab::evaluation::hover::hover;
 use crate::lab::evaluation::metrics::{Measure, Segments};
 use crate::lab::evaluation::offline::{offline_table, real_log_table, run_offline};
+use crate::lab::evaluation::sensitivity;
 use crate::lab::evaluation::sweep::frequency_sweep;
 use crate::lab::evaluation::tables::Instances;
 use crate::lab::report::{Example, Report, TrainingResult};
@@ -1078,6 +1079,13 @@ fn evaluate(
     }
     let sweep = frequency_sweep(dataset, evaluation, &sweepers, segments)?;
     let costs = deployed.iter().map(|d| crate::lab::onboard::cascade_cost(d, 5)).collect::<Result<Vec<_>>>()?;
+    let sensitivity = deployed
+        .iter()
+        .map(|d| {
+            let samples = sensitivity::flight_samples(d, &crate::export::flight_path(&d.path))?;
+            sensitivity::sensitivity(d, &samples)
+        })
+        .collect::<Result<Vec<_>>>()?;
 
     let example = test.iter().find(|(_, log)| log.get(datagen::log::Column::RefPitch).is_some()).map(|(name, log)| {
         let outputs =
@@ -1110,6 +1118,7 @@ fn evaluate(
         hover,
         sweep,
         costs,
+        sensitivity,
         example: example.transpose()?,
         dataset_minutes: manifest.minutes(),
     })

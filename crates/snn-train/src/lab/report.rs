@@ -13,6 +13,7 @@ use crate::export::ExportReport;
 use crate::lab::evaluation::closed_loop::{ClosedLoop, ClosedLoopEvaluation, ClosedLoopRun};
 use crate::lab::evaluation::hover::HoverDrift;
 use crate::lab::evaluation::metrics::{Outputs, Stat, rls_pitch};
+use crate::lab::evaluation::sensitivity::Sensitivity;
 use crate::lab::evaluation::sweep::SweepPoint;
 use crate::lab::evaluation::tables::Table;
 use crate::lab::onboard::CascadeCost;
@@ -46,9 +47,42 @@ pub struct Report {
     pub hover: Vec<HoverDrift>,
     pub sweep: Vec<SweepPoint>,
     pub costs: Vec<CascadeCost>,
+    /// Every exported cascade's sensitivity over its parity flight.
+    pub sensitivity: Vec<Sensitivity>,
     /// A held-out flight with the pitch-offset cascades' outputs on it.
     pub example: Option<Example>,
     pub dataset_minutes: f64,
+}
+
+/// The sensitivity table of cascades ([`crate::lab::evaluation::sensitivity`]): a row per
+/// cascade and perturbation, the RMS change of each output, the share of spike decisions kept.
+pub fn sensitivity_markdown(results: &[Sensitivity]) -> String {
+    let mut text = String::from(
+        "| Cascade | Perturbation | Roll (°) | Pitch (°) | Yaw rate (°/s) | Command | Spikes kept, estimator / controller |\n|---|---|---:|---:|---:|---|---:|\n",
+    );
+    let kept = |a: Option<f64>| a.map_or("—".to_owned(), |a| format!("{:.2}%", 100.0 * a));
+    for result in results {
+        for effect in &result.effects {
+            let command: Vec<String> = result.outputs[3..]
+                .iter()
+                .zip(&effect.rms_change[3..])
+                .map(|(name, change)| format!("{change:.3} {name}"))
+                .collect();
+            let _ = writeln!(
+                text,
+                "| {} | {} | {:.3} | {:.3} | {:.3} | {} | {} / {} |",
+                result.cascade,
+                effect.perturbation,
+                effect.rms_change[0],
+                effect.rms_change[1],
+                effect.rms_change[2],
+                command.join(", "),
+                kept(effect.spike_agreement[0]),
+                kept(effect.spike_agreement[1])
+            );
+        }
+    }
+    text
 }
 
 /// The parity table of one export (fixed-point rows with their agreement with the trained
@@ -318,6 +352,14 @@ pub fn markdown(report: &Report, stages: &[StageRecord], plots: &[&str]) -> Stri
             let _ = write!(text, " {} [{flapped}, {}] |", cell(r.tracking), saturation(r));
         }
         text.push('\n');
+    }
+    if !report.sensitivity.is_empty() {
+        let steps = report.sensitivity[0].steps;
+        let _ = write!(
+            text,
+            "\n## Sensitivity to the sensor's resolution\n\nEach exported cascade flies its parity flight ({steps} steps) free-running through snn-infer twice: on the IMU samples as recorded, and with every IMU channel perturbed — uniform noise of ±0.5 LSB of a 16-bit IMU (gyro 1/16.4 °/s, accelerometer 1/2048 g; mean of 3 draws), or rounded to the grid on which the estimator's scaled input is a multiple of 2^-11. Cells are the RMS change of each output over the flight, and the share of spike decisions (neuron × step) the two runs agree on (`snn-train sensitivity ARTIFACT` prints one cascade's).\n\n"
+        );
+        text.push_str(&sensitivity_markdown(&report.sensitivity));
     }
     text.push_str("\n## Onboard cost (this host)\n\nEach runtime flies the cascade over its parity flight (fastest of 5 runs of 1000 steps). Flash is the artifact; neuron state is the RAM that grows with the networks (the emulated-core firmware, `firmware/qemu`, reports instructions per step on a Cortex-M7 and an RV32IMC and its whole RAM).\n\n| Cascade | Runtime | ns/step | Activity per layer (%) | Flash (B) | Neuron state (B) | Max abs error (scaled) |\n|---|---|---:|---|---:|---:|---:|\n");
     for c in &report.costs {

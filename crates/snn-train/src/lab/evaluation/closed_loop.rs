@@ -239,7 +239,8 @@ pub fn closed_loop_evaluation(
         let tracked = if yaw { Signal::YawTracking } else { Signal::PitchTracking };
         let signals = instance_signals(yaw);
         let run = closed_loop(config, &flights, &networks, tracked, &signals, segments)?;
-        let order: Vec<Signal> = Signal::ESTIMATION.into_iter().chain([tracked, signals[4]]).collect();
+        let offset = *signals.last().expect("instance signals end with the offset");
+        let order: Vec<Signal> = Signal::ESTIMATION.into_iter().chain([tracked, offset]).collect();
         for signal in order {
             table_rows.push(TableRow::new(
                 group,

@@ -80,7 +80,12 @@ pub enum Signal {
     PitchRaw,
     PitchRls,
     Roll,
+    /// The yaw integrated from the estimated yaw rate, both yaws relative to the flight's
+    /// first row: a drift carries into every later segment.
     Yaw,
+    /// The same yaw re-anchored to the label at each segment's first scored row: the drift
+    /// within a segment only (the segment-level reading of the paper's Table 1).
+    YawPerSegment,
     /// The flyer's own yaw (integrated yaw rate, or the baseline's Madgwick) against the
     /// true heading (simulated flights).
     YawAgainstHeading,
@@ -96,9 +101,12 @@ pub enum Signal {
 impl Signal {
     pub fn task(self) -> &'static str {
         match self {
-            Signal::PitchRaw | Signal::PitchRls | Signal::Roll | Signal::Yaw | Signal::YawAgainstHeading => {
-                "Estimation"
-            }
+            Signal::PitchRaw
+            | Signal::PitchRls
+            | Signal::Roll
+            | Signal::Yaw
+            | Signal::YawPerSegment
+            | Signal::YawAgainstHeading => "Estimation",
             _ => "Control",
         }
     }
@@ -109,6 +117,7 @@ impl Signal {
             Signal::PitchRls => "Pitch (RLS-filtered)",
             Signal::Roll => "Roll",
             Signal::Yaw => "Yaw (from yaw rate)",
+            Signal::YawPerSegment => "Yaw (from yaw rate, re-anchored per segment)",
             Signal::YawAgainstHeading => "Yaw against the true heading",
             Signal::PitchTracking => "Pitch tracking",
             Signal::YawTracking => "Yaw tracking",
@@ -118,7 +127,8 @@ impl Signal {
         }
     }
 
-    pub(super) const ESTIMATION: [Signal; 4] = [Signal::PitchRaw, Signal::PitchRls, Signal::Roll, Signal::Yaw];
+    pub(super) const ESTIMATION: [Signal; 5] =
+        [Signal::PitchRaw, Signal::PitchRls, Signal::Roll, Signal::Yaw, Signal::YawPerSegment];
 }
 
 /// The RLS wingbeat mean of a pitch series, as the baseline filters the pitch it tracks
@@ -165,8 +175,15 @@ impl Outputs {
 }
 
 /// Per-row error of `signal` for `outputs` against the labels of `log` (Madgwick
-/// attitude, PID offsets, references); `None` when the log or the outputs lack it.
-pub fn errors(signal: Signal, outputs: &Outputs, log: &FlightLog, stack: &StackConfig) -> Option<Vec<f32>> {
+/// attitude, PID offsets, references), scored in `segments`; `None` when the log or the
+/// outputs lack it.
+pub fn errors(
+    signal: Signal,
+    outputs: &Outputs,
+    log: &FlightLog,
+    stack: &StackConfig,
+    segments: Segments,
+) -> Option<Vec<f32>> {
     let gaps = log.gap_steps();
     let column = |c: Column| log.get(c);
     let estimated = |axis: usize| outputs.attitude_deg.iter().map(|a| a[axis]).collect::<Vec<f32>>();
@@ -179,6 +196,7 @@ pub fn errors(signal: Signal, outputs: &Outputs, log: &FlightLog, stack: &StackC
         }
         // Both yaws relative to the first row: the reconstructed yaw starts from 0.
         Signal::Yaw => relative_yaw(&estimated(2), column(Column::Yaw)?),
+        Signal::YawPerSegment => Some(reanchored(&relative_yaw(&estimated(2), column(Column::Yaw)?)?, segments)),
         Signal::YawAgainstHeading => relative_yaw(&estimated(2), column(Column::TrueYaw)?),
         Signal::PitchOffset | Signal::YawOffset => {
             let wanted = if signal == Signal::PitchOffset { Column::OffsetPitch } else { Column::OffsetYaw };
@@ -202,6 +220,19 @@ pub fn errors(signal: Signal, outputs: &Outputs, log: &FlightLog, stack: &StackC
             Some(truth.iter().zip(reference).map(|(t, r)| wrap_deg(t + start - r)).collect())
         }
     }
+}
+
+/// Yaw errors less, in each segment, the error at its first finite row (wrapped): each
+/// segment's yaw as if it had started at the label's.
+fn reanchored(errors: &[f32], segments: Segments) -> Vec<f32> {
+    let start = segments.start.min(errors.len());
+    let mut out = errors.to_vec();
+    for segment in out[start..].chunks_mut(segments.steps.max(1)) {
+        if let Some(anchor) = segment.iter().copied().find(|e| e.is_finite()) {
+            segment.iter_mut().for_each(|e| *e = wrap_deg(*e - anchor));
+        }
+    }
+    out
 }
 
 /// `estimate − reference` of two yaws, each relative to its first row, wrapped.
@@ -240,7 +271,7 @@ impl Scores {
         segments: Segments,
     ) {
         for &signal in signals {
-            if let Some(errors) = errors(signal, outputs, log, stack) {
+            if let Some(errors) = errors(signal, outputs, log, stack, segments) {
                 self.add(signal, segment_measure(&errors, segments.start, segments.steps, self.measure));
             }
         }
@@ -329,7 +360,7 @@ mod tests {
         log.set(Column::RefYaw, vec![0.0, 15.0, 40.0]);
         let outputs = Outputs { attitude_deg: vec![[0.0; 3], [0.0, 0.0, 25.0], [0.0, 0.0, 35.0]], commands: vec![] };
         let close = |signal: Signal, want: [f32; 3]| {
-            let got = errors(signal, &outputs, &log, &stack).unwrap();
+            let got = errors(signal, &outputs, &log, &stack, Segments { start: 0, steps: 3 }).unwrap();
             assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-4), "{signal:?}: {got:?} against {want:?}");
         };
         // The heading in the estimates' frame is 0, 20, 40: against the reference 0, 5, 0.
@@ -341,7 +372,33 @@ mod tests {
         close(Signal::Yaw, [0.0, 15.0, 5.0]);
         // A real log has no true heading.
         log.remove(Column::TrueYaw);
-        assert!(errors(Signal::HeadingTracking, &outputs, &log, &stack).is_none());
-        assert!(errors(Signal::YawAgainstHeading, &outputs, &log, &stack).is_none());
+        let whole = Segments { start: 0, steps: 3 };
+        assert!(errors(Signal::HeadingTracking, &outputs, &log, &stack, whole).is_none());
+        assert!(errors(Signal::YawAgainstHeading, &outputs, &log, &stack, whole).is_none());
+    }
+
+    #[test]
+    fn yaw_re_anchored_per_segment_by_hand() {
+        let stack = stack();
+        // The estimate drifts +2° a row against a Madgwick yaw of 0; from row 1 in segments of
+        // three, with row 5 unscored: from the first row 2, 4, 6 | 8, NaN, 12 | 14;
+        // re-anchored 0, 2, 4 | 0, NaN, 4 | 0.
+        let mut log = FlightLog::new((0..8).map(|k| f64::from(k) * 0.01).collect());
+        log.set(Column::GapSteps, vec![0.0; 8]);
+        log.set(Column::Yaw, vec![0.0; 8]);
+        let yaw = |k: usize| if k == 5 { f32::NAN } else { 2.0 * k as f32 };
+        let outputs = Outputs { attitude_deg: (0..8).map(|k| [0.0, 0.0, yaw(k)]).collect(), commands: vec![] };
+        let segments = Segments { start: 1, steps: 3 };
+        let got = errors(Signal::YawPerSegment, &outputs, &log, &stack, segments).unwrap();
+        let want = [0.0, 0.0, 2.0, 4.0, 0.0, f32::NAN, 4.0, 0.0];
+        assert!(got.iter().zip(want).all(|(g, w)| g == &w || (g.is_nan() && w.is_nan())), "{got:?}");
+        // The drift's RMSE from the first row grows with the flight; re-anchored it does not.
+        let mut scores = Scores::default();
+        scores.score(&[Signal::Yaw, Signal::YawPerSegment], &outputs, &log, &stack, segments);
+        let (from_start, anchored) = (scores.stat(Signal::Yaw).unwrap(), scores.stat(Signal::YawPerSegment).unwrap());
+        // Segments √((0 + 4 + 16) / 3) and √((0 + 16) / 2); the last (one row of three) dropped.
+        let expected = ((20.0_f64 / 3.0).sqrt() + 8.0_f64.sqrt()) / 2.0;
+        assert!((anchored.mean - expected).abs() < 1e-5 && anchored.segments == 2, "{anchored:?}");
+        assert!(from_start.mean > 2.0 * anchored.mean, "{from_start:?}");
     }
 }

@@ -12,8 +12,9 @@
 //! By concern: [`metrics`] (what is scored and how: segment RMSEs, errors against the
 //! labels), [`tables`] (the report's Table-1 shape), [`offline`] (the cascades replayed
 //! over recorded flights), [`closed_loop`] (flights in the simulator, baseline against the
-//! cascades), [`hover`] (a hover's yaw drift) and [`sweep`] (flapping frequencies outside
-//! training).
+//! cascades), [`hover`] (a hover's yaw drift), [`sweep`] (flapping frequencies outside
+//! training) and [`sensitivity`] (how far the outputs move under perturbations below the
+//! sensor's resolution).
 
 use std::path::Path;
 
@@ -25,6 +26,7 @@ pub mod closed_loop;
 pub mod hover;
 pub mod metrics;
 pub mod offline;
+pub mod sensitivity;
 pub mod sweep;
 pub mod tables;
 
