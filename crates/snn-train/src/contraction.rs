@@ -10,8 +10,8 @@
 //!   `noise_lsb`, added in the scaled space (`c_x · LSB`); other inputs are left as they are.
 //! - **Consistency**: the network runs on the clean and on the perturbed copy of every window
 //!   (one forward over both, stacked on the batch); the task loss is the clean copy's, plus
-//!   `consistency_weight · mean (ŷ_clean − ŷ_perturbed)²` over the scored steps and output
-//!   channels, in scaled units — the Jacobian penalty that noise training amounts to in
+//!   `consistency_weight · mean w_c (ŷ_clean − ŷ_perturbed)²` over the scored steps and output
+//!   channels `c` (`w_c`: the loss's channel weights), in scaled units — the Jacobian penalty that noise training amounts to in
 //!   expectation (Bishop, 1995), made explicit. At weight 0 the network trains on the
 //!   perturbed copy alone (plain noise training, one forward).
 //!
@@ -88,12 +88,27 @@ pub fn scaled_lsb(data: &DataConfig) -> Vec<f32> {
         .collect()
 }
 
-/// `mean (clean − perturbed)²` over the steps from `warmup_steps` on, `[batch, steps,
-/// outputs]` each.
-pub fn consistency(clean: Tensor<3>, perturbed: Tensor<3>, warmup_steps: usize) -> Tensor<1> {
-    let steps = clean.dims()[1];
+/// `mean w_c · (clean − perturbed)²` over the steps from `warmup_steps` on, `[batch, steps,
+/// outputs]` each, with the loss's channel weights `w` (`None`: all 1): a channel the data
+/// does not teach (weight 0) is not held still either.
+pub fn consistency(
+    clean: Tensor<3>,
+    perturbed: Tensor<3>,
+    warmup_steps: usize,
+    channel_weight: Option<&[f32]>,
+) -> Tensor<1> {
+    let [_, steps, channels] = clean.dims();
     let skip = warmup_steps.min(steps.saturating_sub(1));
-    (clean.narrow(1, skip, steps - skip) - perturbed.narrow(1, skip, steps - skip)).powi_scalar(2).mean()
+    let squares = (clean.narrow(1, skip, steps - skip) - perturbed.narrow(1, skip, steps - skip)).powi_scalar(2);
+    match channel_weight {
+        None => squares.mean(),
+        Some(weight) => {
+            let device = squares.device();
+            let weight =
+                Tensor::<3>::from_data(burn::tensor::TensorData::new(weight.to_vec(), [1, 1, channels]), &device);
+            (squares * weight).mean()
+        }
+    }
 }
 
 #[cfg(test)]
@@ -160,8 +175,11 @@ mod tests {
         let clean = Tensor::<3>::from_data(TensorData::new(vec![9.0, 0.0, 1.0, 0.0, 0.0, 3.0], [1, 3, 2]), &device);
         let perturbed = Tensor::<3>::from_data(TensorData::new(vec![0.0, 0.0, 0.0, 2.0, 0.0, 3.0], [1, 3, 2]), &device);
         // Scored: (1, −2) and (0, 0) → (1 + 4) / 4.
-        let value = consistency(clean, perturbed, 1).into_scalar::<f32>();
+        let value = consistency(clean.clone(), perturbed.clone(), 1, None).into_scalar::<f32>();
         assert!((value - 1.25).abs() < 1e-6, "{value}");
+        // Channel weights 2 and 0: 2·1 / 4.
+        let value = consistency(clean, perturbed, 1, Some(&[2.0, 0.0])).into_scalar::<f32>();
+        assert!((value - 0.5).abs() < 1e-6, "{value}");
     }
 
     #[test]

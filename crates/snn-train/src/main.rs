@@ -113,6 +113,10 @@ enum Command {
         /// Override a config value, e.g. `--set evaluation.flights=4`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
+        /// Run once per seed (`seed = N` for every network, in `<out>/seed-N/`) and write
+        /// `<out>/seeds.md`: every figure per seed, their mean and range.
+        #[arg(long, value_delimiter = ',', value_name = "N,N,…")]
+        seeds: Vec<u64>,
     },
     /// How far an exported cascade's outputs move, free-running over a flight, under ±0.5 LSB
     /// IMU noise and under 2^-11 rounding of its scaled inputs, and the share of spike
@@ -216,7 +220,9 @@ fn main() -> ExitCode {
     snn_train::keep_large_allocations();
     let cli = Cli::parse();
     let outcome = match cli.command {
-        Some(Command::Pipeline { config, real_logs, overrides }) => pipeline(&config, real_logs, overrides),
+        Some(Command::Pipeline { config, real_logs, overrides, seeds }) => {
+            pipeline(&config, real_logs, overrides, &seeds)
+        }
         Some(Command::Tradeoff { out, runs }) => {
             snn_train::lab::report::sparsity_tradeoff(&runs, &out).map(|table| println!("{table}"))
         }
@@ -458,7 +464,12 @@ impl snn_train::lab::pipeline::PipelineProgress for PipelineBar {
     }
 }
 
-fn pipeline(config: &Path, real_logs: Option<PathBuf>, mut overrides: Vec<String>) -> snn_train::error::Result<()> {
+fn pipeline(
+    config: &Path,
+    real_logs: Option<PathBuf>,
+    mut overrides: Vec<String>,
+    seeds: &[u64],
+) -> snn_train::error::Result<()> {
     if let Some(folder) = real_logs {
         // Relative to where the command runs, not to the config.
         let folder = std::path::absolute(&folder).map_err(|e| snn_train::error::Error::io(&folder, e))?;
@@ -473,6 +484,13 @@ fn pipeline(config: &Path, real_logs: Option<PathBuf>, mut overrides: Vec<String
         ),
         training: Bar { bar: training_bar(), targets: Vec::new() },
     };
+    if !seeds.is_empty() {
+        let path = snn_train::lab::seeds::run_seeds(&loaded, seeds, &progress)?;
+        progress.training.bar.finish_and_clear();
+        println!("{}", std::fs::read_to_string(&path).map_err(|e| snn_train::error::Error::io(&path, e))?);
+        println!("seeds: {}", path.display());
+        return Ok(());
+    }
     let summary = snn_train::lab::pipeline::run(&loaded, &progress)?;
     progress.training.bar.finish_and_clear();
     println!("{}", summary.tables);

@@ -171,7 +171,7 @@ pub fn batch_loss(
             let clean = forward.output.clone().narrow(0, 0, windows);
             let moved = forward.output.clone().narrow(0, windows, windows);
             let task = loss.weighted_loss(clean.clone(), y, channel_weight);
-            let term = crate::contraction::consistency(clean, moved, loss.warmup_steps);
+            let term = crate::contraction::consistency(clean, moved, loss.warmup_steps, channel_weight);
             (forward, task + term.mul_scalar(contraction.consistency_weight))
         }
     };
@@ -812,7 +812,7 @@ mod tests {
         let clean = model.forward_with(x.clone(), Loop::Fused).output;
         let moved = model.forward_with(x.clone() + noise.clone(), Loop::Fused).output;
         let clean_loss = loss.loss(clean.clone(), y.clone()).into_scalar::<f32>();
-        let difference = consistency(clean, moved.clone(), 10).into_scalar::<f32>();
+        let difference = consistency(clean.clone(), moved.clone(), 10, None).into_scalar::<f32>();
         assert!(difference > 0.0, "the noise must move the outputs for the test to mean anything");
         let with_consistency = ContractionConfig { noise_lsb: [1.0, 1.0], consistency_weight: 2.5 };
         let expected = clean_loss + 2.5 * difference;
@@ -820,9 +820,18 @@ mod tests {
         assert!((got - expected).abs() < 1e-5 * expected, "{got} against {expected}");
         // Noise alone: the loss of the perturbed forward.
         let noise_only = ContractionConfig { noise_lsb: [1.0, 1.0], consistency_weight: 0.0 };
-        let expected = loss.loss(moved, y.clone()).into_scalar::<f32>();
-        assert!((value(Some((&noise_only, noise))) - expected).abs() < 1e-6, "noise training");
+        let expected = loss.loss(moved.clone(), y.clone()).into_scalar::<f32>();
+        assert!((value(Some((&noise_only, noise.clone()))) - expected).abs() < 1e-6, "noise training");
         assert_eq!(value(None), clean_loss);
+        // Channel weights weigh both terms: a channel at 0 is neither taught nor held still.
+        let weight = [1.0, 0.0];
+        let got =
+            batch_loss(&model, x.clone(), y.clone(), Some(&weight), &loss, &sparsity, Some((&with_consistency, noise)))
+                .0
+                .into_scalar::<f32>();
+        let expected = loss.weighted_loss(clean.clone(), y.clone(), Some(&weight)).into_scalar::<f32>()
+            + 2.5 * consistency(clean, moved, 10, Some(&weight)).into_scalar::<f32>();
+        assert!((got - expected).abs() < 1e-5 * expected, "{got} against {expected}");
     }
 
     #[test]

@@ -526,3 +526,44 @@ fn the_sparsity_tradeoff_plots_each_runs_best_epoch() {
     assert!(!dir.join("relu.png").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_pipeline_over_two_seeds_reports_each_seed_and_their_spread() {
+    let dir = std::env::temp_dir().join(format!("snn-train-test-seeds-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = write_configs(&dir, None);
+    let pipeline = |seeds: &str| {
+        Command::new(env!("CARGO_BIN_EXE_snn-train"))
+            .args(["pipeline", "--seeds", seeds, "--config"])
+            .arg(&config)
+            .output()
+            .unwrap()
+    };
+    let output = pipeline("1,2");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&output.stderr));
+    let seeds = std::fs::read_to_string(dir.join("run/seeds.md")).unwrap();
+    assert!(stdout.contains(&seeds), "seeds.md is printed");
+    assert!(seeds.contains("| Instance | Signal | Column | seed 1 | seed 2 | mean | range |"), "{seeds}");
+    assert!(seeds.contains("## Offline replay on held-out flights (RMSE (°))"), "{seeds}");
+    assert!(seeds.contains("## Sensitivity (RMS change)"), "{seeds}");
+    // Each seed's run is a whole pipeline of its own, trained at its seed: their figures differ.
+    for seed in ["seed-1", "seed-2"] {
+        let figures = snn_train::lab::seeds::read_figures(&dir.join("run").join(seed).join("report/figures.csv"));
+        assert!(!figures.unwrap().is_empty(), "{seed}");
+    }
+    let spread = seeds
+        .lines()
+        .filter(|l| l.starts_with("| Pitch-offset | Roll | SNN |"))
+        .map(|l| l.trim_end_matches(" |").rsplit(" | ").next().unwrap().parse::<f64>().unwrap())
+        .next()
+        .expect("the offline SNN roll row");
+    assert!(spread > 0.0, "two seeds gave the same SNN:\n{seeds}");
+    // A seed named twice is refused before anything runs.
+    let output = pipeline("3,3");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success() && stderr.contains("--seeds") && stderr.contains("seed 3 twice"), "{stderr}");
+    assert!(!dir.join("run/seed-3").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,5 +1,6 @@
-//! The pipeline's report: `report.md` (Markdown tables, printed on stdout too) and its PNG
-//! plots, in the run's `report/` folder.
+//! The pipeline's report: `report.md` (Markdown tables, printed on stdout too), its PNG
+//! plots and its figures as CSV (`figures.csv`, [`crate::lab::seeds`]), in the run's `report/`
+//! folder.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -520,6 +521,10 @@ pub fn write(
     )?;
     let drawn: Vec<&str> = PLOTS.iter().map(|(file, _)| *file).filter(|file| dir.join(file).is_file()).collect();
     let text = markdown(report, stages, &drawn);
+    let tables: Vec<&Table> =
+        std::iter::once(&report.offline).chain(&report.real).chain([&report.closed_loop.table]).collect();
+    let figures = crate::lab::seeds::figures(&tables, &report.sensitivity);
+    crate::lab::seeds::write_figures(&dir.join(crate::lab::seeds::FIGURES), &figures)?;
     let path = dir.join("report.md");
     write_atomically(&path, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(&path, e)))
 }
