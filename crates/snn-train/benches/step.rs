@@ -208,7 +208,8 @@ fn main() {
         };
         let mut model = network.init(inputs.len(), targets.len(), 1, &device);
         let mut optim = AdamConfig::new().init();
-        let loss = LossConfig { warmup_steps: 100, huber_delta: 1.0, pearson_weight: 0.0, integral: None };
+        let loss =
+            LossConfig { warmup_steps: 100, huber_delta: 1.0, pearson_weight: 0.0, integral: None, windows: None };
         let before = LIVE.load(Ordering::Relaxed);
         PEAK.store(before, Ordering::Relaxed);
         let mut times = Vec::new();

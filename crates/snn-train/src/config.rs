@@ -141,6 +141,12 @@ impl TrainConfig {
                 format!("must be shorter than the windows of {} ({} steps)", short.key, short.window_steps),
             ));
         }
+        if let Some(windows) = &config.loss.windows {
+            let scored = datasets.iter().map(|d| d.window_steps - config.loss.warmup_steps).min().unwrap_or(0);
+            windows
+                .validate(config.data.targets.len(), scored)
+                .map_err(|(k, expected)| Error::key(path, k, format!("must be {expected}")))?;
+        }
         Ok(Resolved { path: path.to_path_buf(), datasets, run_dir: folder.join(&config.out), config })
     }
 

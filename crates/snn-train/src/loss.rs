@@ -6,7 +6,9 @@
 //! Either may add a spike-rate regulariser on the hidden layers ([`SparsityConfig`]), and a
 //! term on the running integral of the error of chosen channels ([`IntegralLoss`]): the
 //! cascade integrates the estimated yaw rate into the yaw, so a small bias there, which the
-//! per-step loss barely sees, is a drift.
+//! per-step loss barely sees, is a drift; and terms on the errors over sliding windows
+//! ([`WindowedLoss`]): what the evaluation scores per segment — the yaw a rate error adds up to
+//! over a window, and the bias of an attitude over one.
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
@@ -24,6 +26,118 @@ pub struct LossConfig {
     /// of a config without it is what it was before the section existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integral: Option<IntegralLoss>,
+    /// The sliding-window terms (off when absent; not written out then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub windows: Option<WindowedLoss>,
+}
+
+/// `[loss.windows]`: errors over sliding windows of the scored steps. Per window length `L`
+/// (of `length_s`) and channel `c`, with `W_c(t) = Σ_{t−L < τ ≤ t} e_c(τ)` the error summed over
+/// the window ending at `t` (every `t` with a whole window):
+/// `integral_weight_c · mean_t Huber(step_s · W_c(t))` — for a yaw rate, the yaw the error adds
+/// up to over the window — plus `mean_weight_c · mean_t Huber(W_c(t) / L)` — the error's bias
+/// over the window; each averaged over the lengths, in scaled units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WindowedLoss {
+    /// Window lengths, s (each at most the scored part of a training window).
+    pub length_s: Vec<f32>,
+    /// The data's sample period, s.
+    pub step_s: f32,
+    /// One weight per target channel (0: its window integral not scored).
+    #[serde(default)]
+    pub integral_weight: Vec<f32>,
+    /// One weight per target channel (0: its window mean not scored).
+    #[serde(default)]
+    pub mean_weight: Vec<f32>,
+}
+
+impl WindowedLoss {
+    /// The window lengths in steps.
+    pub fn length_steps(&self) -> Vec<usize> {
+        self.length_s.iter().map(|l| (l / self.step_s).round() as usize).collect()
+    }
+
+    /// Checks the section against `targets` target channels and `scored_steps`, the fewest
+    /// steps a training window scores; the bad key and what it must be.
+    pub fn validate(&self, targets: usize, scored_steps: usize) -> Result<(), (String, String)> {
+        if !(self.step_s.is_finite() && self.step_s > 0.0) {
+            return Err(("loss.windows.step_s".into(), "finite and > 0 (the data's sample period, s)".into()));
+        }
+        let longest = scored_steps as f32 * self.step_s;
+        if self.length_s.is_empty() {
+            return Err(("loss.windows.length_s".into(), "at least one window length, s".into()));
+        }
+        for (i, (length, steps)) in self.length_s.iter().zip(self.length_steps()).enumerate() {
+            if !(length.is_finite() && steps >= 1 && steps <= scored_steps) {
+                return Err((
+                    format!("loss.windows.length_s[{i}]"),
+                    format!("at least a step and at most the scored part of a window ({longest} s), not {length}"),
+                ));
+            }
+        }
+        for (name, weights) in [("integral_weight", &self.integral_weight), ("mean_weight", &self.mean_weight)] {
+            if !(weights.is_empty() || weights.len() == targets) || !weights.iter().all(|w| w.is_finite() && *w >= 0.0)
+            {
+                return Err((
+                    format!("loss.windows.{name}"),
+                    format!("empty, or one finite weight ≥ 0 per target channel ({targets})"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The terms for scored errors `[batch, steps, channels]`, channel weights applied.
+    fn penalty(&self, error: &Tensor<3>, huber_delta: f32, channel_weight: Option<&[f32]>) -> Option<Tensor<1>> {
+        let [batch, steps, channels] = error.dims();
+        let device = error.device();
+        let weighted = |weights: &[f32]| -> Option<Tensor<3>> {
+            if weights.iter().all(|w| *w == 0.0) {
+                return None;
+            }
+            let w: Vec<f32> = match channel_weight {
+                Some(c) => weights.iter().zip(c).map(|(a, b)| a * b).collect(),
+                None => weights.to_vec(),
+            };
+            Some(Tensor::<3>::from_data(burn::tensor::TensorData::new(w, [1, 1, channels]), &device))
+        };
+        let (integral, mean) = (weighted(&self.integral_weight), weighted(&self.mean_weight));
+        if integral.is_none() && mean.is_none() {
+            return None;
+        }
+        let running = error.clone().cumsum(1);
+        let lengths = self.length_steps();
+        let mut total: Option<Tensor<1>> = None;
+        for &length in &lengths {
+            let windows = steps + 1 - length;
+            // W(t) = C(t) − C(t − L), with C(−1) = 0.
+            let ahead = running.clone().narrow(1, length - 1, windows);
+            let behind = if windows == 1 {
+                Tensor::<3>::zeros([batch, 1, channels], &device)
+            } else {
+                Tensor::cat(
+                    vec![Tensor::<3>::zeros([batch, 1, channels], &device), running.clone().narrow(1, 0, windows - 1)],
+                    1,
+                )
+            };
+            let sums = ahead - behind;
+            let mut add = |scaled: Tensor<3>, weight: &Tensor<3>| {
+                let term = (huber_elements(scaled, huber_delta).mean_dim(1).mean_dim(0) * weight.clone()).sum();
+                total = Some(match total.take() {
+                    Some(t) => t + term,
+                    None => term,
+                });
+            };
+            if let Some(w) = &integral {
+                add(sums.clone().mul_scalar(self.step_s), w);
+            }
+            if let Some(w) = &mean {
+                add(sums.div_scalar(length as f32), w);
+            }
+        }
+        total.map(|t| t.div_scalar(lengths.len() as f32))
+    }
 }
 
 /// `[loss.integral]`: `Σ_c weight_c · mean_{windows, t} Huber(I_c(t))`, with
@@ -88,6 +202,11 @@ impl LossConfig {
                 None => integral.weight.clone(),
             };
             total = total + (sums * per_channel(&weight)).sum().div_scalar((batch * scored) as f32);
+        }
+        if let Some(windows) = &self.windows
+            && let Some(penalty) = windows.penalty(&error, self.huber_delta, channel_weight)
+        {
+            total = total + penalty;
         }
         if self.pearson_weight == 0.0 {
             return total;
@@ -246,11 +365,13 @@ mod tests {
         // Errors 9, 9, 0.5, −0.5 over four steps; with two warm-up steps only 0.125, 0.125.
         let p = tensor(vec![9.0, 9.0, 0.5, -0.5], [1, 4, 1]);
         let t = tensor(vec![0.0; 4], [1, 4, 1]);
-        let estimator = LossConfig { warmup_steps: 2, huber_delta: 1.0, pearson_weight: 0.0, integral: None };
+        let estimator =
+            LossConfig { warmup_steps: 2, huber_delta: 1.0, pearson_weight: 0.0, integral: None, windows: None };
         assert!((estimator.loss(p, t).into_scalar::<f32>() - 0.125).abs() < 1e-6);
         // Controller: prediction [1, 2, 3] vs target [3, 2, 1]: Huber (2, 0, 2 → 1.5, 0, 1.5)
         // mean 1, ρ = −1 → 1 + 0.5·(1 − (−1)) = 2.
-        let controller = LossConfig { warmup_steps: 0, huber_delta: 1.0, pearson_weight: 0.5, integral: None };
+        let controller =
+            LossConfig { warmup_steps: 0, huber_delta: 1.0, pearson_weight: 0.5, integral: None, windows: None };
         let p = tensor(vec![1.0, 2.0, 3.0], [1, 3, 1]);
         let t = tensor(vec![3.0, 2.0, 1.0], [1, 3, 1]);
         assert!((controller.loss(p, t).into_scalar::<f32>() - 2.0).abs() < 1e-5);
@@ -262,7 +383,13 @@ mod tests {
         let p = tensor(vec![9.0, 9.0, 0.5, 2.0, 0.5, 0.0, -1.5, 0.0], [1, 4, 2]);
         let t = tensor(vec![0.0; 8], [1, 4, 2]);
         let integral = IntegralLoss { weight: vec![2.0, 0.0], step_s: 2.0 };
-        let config = LossConfig { warmup_steps: 1, huber_delta: 1.0, pearson_weight: 0.0, integral: Some(integral) };
+        let config = LossConfig {
+            warmup_steps: 1,
+            huber_delta: 1.0,
+            pearson_weight: 0.0,
+            integral: Some(integral),
+            windows: None,
+        };
         // Per step: Huber of 0.5, 2, 0.5, 0, 1.5, 0 → 0.125, 1.5, 0.125, 0, 1, 0: mean 2.75 / 6.
         // Channel 0's running integral 2·(0.5, 1, −0.5) = 1, 2, −1 → Huber 0.5, 1.5, 0.5,
         // over 3 steps: 2.5 / 3, weighted 2.
@@ -282,6 +409,53 @@ mod tests {
         assert_eq!(bad_step.validate(1, "fine_tune.integral").unwrap_err().0, "fine_tune.integral.step_s");
         let negative = IntegralLoss { weight: vec![-1.0], step_s: 0.01 };
         assert_eq!(negative.validate(1, "loss.integral").unwrap_err().0, "loss.integral.weight");
+    }
+
+    #[test]
+    fn windowed_terms_hand_computed() {
+        // One channel's errors after one warm-up step: 1, 2, −1, 3. Windows of two steps
+        // (0.2 s at 0.1 s a step): sums 3, 1, 2; integrals 0.3, 0.1, 0.2; means 1.5, 0.5, 1.
+        let p = tensor(vec![9.0, 1.0, 2.0, -1.0, 3.0], [1, 5, 1]);
+        let t = tensor(vec![0.0; 5], [1, 5, 1]);
+        let windows = |integral_weight: Vec<f32>, mean_weight: Vec<f32>, length_s: Vec<f32>| WindowedLoss {
+            length_s,
+            step_s: 0.1,
+            integral_weight,
+            mean_weight,
+        };
+        let config = |windows: Option<WindowedLoss>| LossConfig {
+            warmup_steps: 1,
+            huber_delta: 1.0,
+            pearson_weight: 0.0,
+            integral: None,
+            windows,
+        };
+        // Per step: Huber 0.5, 1.5, 0.5, 2.5 → mean 1.25.
+        let base = config(None).loss(p.clone(), t.clone()).into_scalar::<f32>();
+        assert!((base - 1.25).abs() < 1e-6, "{base}");
+        let huber = |e: f32| if e.abs() <= 1.0 { 0.5 * e * e } else { e.abs() - 0.5 };
+        let integrals = (huber(0.3) + huber(0.1) + huber(0.2)) / 3.0;
+        let means = (huber(1.5) + huber(0.5) + huber(1.0)) / 3.0;
+        let with = |w: WindowedLoss| config(Some(w)).loss(p.clone(), t.clone()).into_scalar::<f32>() - base;
+        assert!((with(windows(vec![2.0], vec![], vec![0.2])) - 2.0 * integrals).abs() < 1e-6);
+        assert!((with(windows(vec![], vec![3.0], vec![0.2])) - 3.0 * means).abs() < 1e-6);
+        // A window of the whole four steps (sum 5, mean 1.25) beside it: the two averaged.
+        let whole = huber(1.25);
+        let both = with(windows(vec![], vec![1.0], vec![0.2, 0.4]));
+        assert!((both - (means + whole) / 2.0).abs() < 1e-6, "{both}");
+        // Channel weights scale the terms; a channel at 0 leaves them.
+        let weighted = config(Some(windows(vec![2.0], vec![], vec![0.2])));
+        let at = |w: f32| weighted.weighted_loss(p.clone(), t.clone(), Some(&[w])).into_scalar::<f32>();
+        assert!((at(0.5) - 0.5 * (base + 2.0 * integrals)).abs() < 1e-6);
+        assert_eq!(at(0.0), 0.0);
+        // Validation: against the targets and the scored steps.
+        let check = |w: WindowedLoss, scored: usize| w.validate(1, scored).map_err(|(k, _)| k);
+        assert_eq!(check(windows(vec![1.0], vec![], vec![0.2]), 4), Ok(()));
+        assert_eq!(check(windows(vec![1.0], vec![], vec![0.5]), 4).unwrap_err(), "loss.windows.length_s[0]");
+        assert_eq!(check(windows(vec![1.0], vec![], vec![0.01]), 4).unwrap_err(), "loss.windows.length_s[0]");
+        assert_eq!(check(windows(vec![1.0, 1.0], vec![], vec![0.2]), 4).unwrap_err(), "loss.windows.integral_weight");
+        assert_eq!(check(windows(vec![], vec![-1.0], vec![0.2]), 4).unwrap_err(), "loss.windows.mean_weight");
+        assert_eq!(check(windows(vec![], vec![], vec![]), 4).unwrap_err(), "loss.windows.length_s");
     }
 
     #[test]

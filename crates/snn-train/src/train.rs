@@ -803,7 +803,8 @@ mod tests {
         let x = tensor((0..batch * steps * 2).map(|k| (k as f32 * 0.21).sin() * 2.0).collect(), 2);
         let y = tensor((0..batch * steps * 2).map(|k| (k as f32 * 0.05).cos()).collect(), 2);
         let noise = tensor((0..batch * steps * 2).map(|k| 0.3 * (k as f32 * 1.7).sin()).collect(), 2);
-        let loss = LossConfig { warmup_steps: 10, huber_delta: 1.0, pearson_weight: 0.0, integral: None };
+        let loss =
+            LossConfig { warmup_steps: 10, huber_delta: 1.0, pearson_weight: 0.0, integral: None, windows: None };
         let sparsity = SparsityConfig::default();
         let value = |contraction: Option<(&ContractionConfig, Tensor<3>)>| {
             batch_loss(&model, x.clone(), y.clone(), None, &loss, &sparsity, contraction).0.into_scalar::<f32>()

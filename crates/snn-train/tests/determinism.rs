@@ -42,7 +42,8 @@ fn training_steps() {
         };
         let mut model = config.init(6, 3, seed, &device);
         let mut optim = AdamConfig::new().init();
-        let loss = LossConfig { warmup_steps: 10, huber_delta: 1.0, pearson_weight: 0.5, integral: None };
+        let loss =
+            LossConfig { warmup_steps: 10, huber_delta: 1.0, pearson_weight: 0.5, integral: None, windows: None };
         let mut rng = StdRng::seed_from_u64(seed);
         for _ in 0..4 {
             let x = random([20, 120, 6], &mut rng, -1.0, 2.5, &device);

@@ -81,6 +81,7 @@ fn loss(model: &Network, mode: Loop, x: &Tensor<3>, y: &Tensor<3>, pearson: bool
         huber_delta: 1.0,
         pearson_weight: if pearson { 0.5 } else { 0.0 },
         integral: None,
+        windows: None,
     };
     config.loss(model.forward_with(x.clone(), mode).output, y.clone())
 }
@@ -219,7 +220,7 @@ fn regularised_loss(model: &Network, mode: Loop, x: &Tensor<3>, y: &Tensor<3>) -
     let sparsity = SparsityConfig { l1_weight: vec![0.05, 0.02], target_rate: vec![0.05], excess_weight: vec![2.0] };
     let forward = model.forward_with(x.clone(), mode);
     let penalty = sparsity.penalty(&forward.hidden).expect("terms on");
-    let config = LossConfig { warmup_steps: 5, huber_delta: 1.0, pearson_weight: 0.0, integral: None };
+    let config = LossConfig { warmup_steps: 5, huber_delta: 1.0, pearson_weight: 0.0, integral: None, windows: None };
     config.loss(forward.output, y.clone()) + penalty
 }
 

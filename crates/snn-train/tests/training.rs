@@ -284,6 +284,10 @@ fn bad_configs_are_refused_before_training() {
         ),
         ("[contraction]\nnoise_lsb = [0.5, 4.0]\nconsistency_weight = -1.0", "key `contraction.consistency_weight`"),
         (
+            "[loss.windows]\nlength_s = [60.0]\nstep_s = 0.01\nmean_weight = [1.0, 1.0, 0.0]",
+            "key `loss.windows.length_s[0]`: must be at least a step and at most the scored part of a window",
+        ),
+        (
             "[fine_tune]\nepochs = 1\nlearning_rate = 0.0\n[fine_tune.integral]\nweight = [0.0, 0.0, 1.0]\nstep_s = 0.01",
             "key `fine_tune.learning_rate`: must be finite and > 0",
         ),
