@@ -243,8 +243,12 @@ pub enum Group {
 pub struct RecordedFlight {
     /// The recorded log's file name.
     pub source: String,
-    /// The imported log with the values the robot computed onboard, beside the labels.
+    /// The imported log with the values the robot computed onboard, beside the labels (of an
+    /// augmented flight: its transformed inputs).
     pub onboard: String,
+    /// The exact-label variant of the recorded flight this is (none: the flight as recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augmentation: Option<crate::augment::Variant>,
 }
 
 /// One flight of a dataset.

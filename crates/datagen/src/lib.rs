@@ -4,6 +4,7 @@
 //! The `datagen` binary is a thin CLI over this library.
 
 pub mod atomic;
+pub mod augment;
 pub mod calibration;
 pub mod config;
 pub mod cpg_fit;

@@ -90,6 +90,11 @@ enum Command {
         /// validation flight of their own (0: none).
         #[arg(long, default_value_t = 0.0)]
         validation_tail_s: f32,
+        /// Exact-label variants of every training flight: a TOML file of the keys of
+        /// `datagen::augment::AugmentConfig` (variants, seed, tilt_max_deg, heading_max_deg,
+        /// gyro_bias_dps, acc_bias_g, gain_error, noise_lsb, frequency_hz).
+        #[arg(long)]
+        augment: Option<PathBuf>,
         /// Leave out logs that cannot be trained on (listed) instead of failing.
         #[arg(long)]
         skip_unusable: bool,
@@ -209,9 +214,10 @@ fn run(cli: Cli) -> Result<()> {
                 summary.real_time_factor()
             );
         }
-        Command::Real { logs, mapping, stack, validation, test, validation_tail_s, skip_unusable, out } => {
+        Command::Real { logs, mapping, stack, validation, test, validation_tail_s, augment, skip_unusable, out } => {
             let stack = load_stack(&stack, &[])?;
-            let split = datagen::real::RealSplit { validation, test, validation_tail_s };
+            let augment = augment.as_deref().map(datagen::augment::load).transpose()?;
+            let split = datagen::real::RealSplit { validation, test, validation_tail_s, augment };
             let summary = datagen::real::build(&logs, &mapping, &stack, &split, skip_unusable, &out)?;
             for unusable in &summary.skipped {
                 eprintln!("skipped {}: {}", unusable.log.display(), unusable.reason);

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use snn_infer::stack::StackConfig;
 
+use crate::augment::AugmentConfig;
 use crate::calibration::flapping_rows;
 use crate::dataset::{FlightEntry, GENERATOR, GenerationSummary, Group, Manifest, RecordedFlight, Split};
 use crate::error::{Error, Result};
@@ -37,9 +38,13 @@ pub struct RealSource {
     pub mapping_sha256: String,
     /// `(file name, SHA-256)` of every recorded log used.
     pub logs: Vec<(String, String)>,
+    /// How the training flights were augmented (each variant's parameters are its flight's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augment: Option<AugmentConfig>,
 }
 
-/// Which logs go to validation and test (file names); the others train.
+/// Which logs go to validation and test (file names); the others train, with their
+/// augmented variants.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct RealSplit {
     pub validation: Vec<String>,
@@ -50,6 +55,8 @@ pub struct RealSplit {
     /// fold. The labels are replayed over the whole log first, so both parts carry what the
     /// robot's stack computed there.
     pub validation_tail_s: f32,
+    /// Exact-label variants of every training flight (never of a validation or test one).
+    pub augment: Option<AugmentConfig>,
 }
 
 /// A log that cannot be trained on, and why.
@@ -139,12 +146,16 @@ pub fn build(
     if let Some(both) = split.validation.iter().find(|v| split.test.contains(v)) {
         return Err(Error::file(folder, format!("{both:?} is given both as --validation and as --test")));
     }
+    if let Some(message) = split.augment.as_ref().and_then(AugmentConfig::invalid) {
+        return Err(Error::file(folder, format!("augmentation: {message}")));
+    }
     if !(split.validation_tail_s.is_finite() && split.validation_tail_s >= 0.0) {
         return Err(Error::file(
             folder,
             format!("validation tail of {} s: expected a finite length ≥ 0 s", split.validation_tail_s),
         ));
     }
+    let augment_config = split.augment.as_ref();
     let mapping_bytes = std::fs::read(mapping_path).map_err(|e| Error::io(mapping_path, e))?;
     let dt = stack.sample_period_s();
     let mut flights: Vec<(FlightEntry, FlightLog, FlightLog)> = Vec::new();
@@ -161,8 +172,8 @@ pub fn build(
         }
         hashes.push((name.clone(), sha256(&std::fs::read(path).map_err(|e| Error::io(path, e))?)));
         let labels = label(&onboard, stack);
-        let frequency_hz =
-            crate::wingbeat::period_rows(&labels).map_or(stack.cpg.frequency_hz, |p| 1.0 / (p as f32 * dt));
+        let wingbeat_hz = crate::wingbeat::period_rows(&labels).map(|p| 1.0 / (p as f32 * dt));
+        let frequency_hz = wingbeat_hz.unwrap_or(stack.cpg.frequency_hz);
         let log_split = if split.test.contains(name) {
             Split::Test
         } else if split.validation.contains(name) {
@@ -191,9 +202,38 @@ pub fn build(
                 duration_s: (time_s.last().copied().unwrap_or(0.0) - start_s + f64::from(dt)) as f32,
                 frequency_hz: [frequency_hz; 2],
                 seed: 0,
-                recorded: Some(RecordedFlight { source: name.clone(), onboard: format!("onboard/{index:04}.csv") }),
+                recorded: Some(RecordedFlight {
+                    source: name.clone(),
+                    onboard: format!("onboard/{index:04}.csv"),
+                    augmentation: None,
+                }),
             };
-            flights.push((entry, labels, onboard));
+            let augment = augment_config.filter(|_| entry.split == Split::Train);
+            let variants = augment.map(|a| a.variants(name, wingbeat_hz)).unwrap_or_default();
+            // The replayed attitude separates gravity in a variant's time scaling; the replay
+            // over the variant starts (and re-anchors) from its rotated copy.
+            let mut recorded = onboard.clone();
+            for column in Column::ATTITUDE {
+                recorded.set(column, labels.get(column).expect("the replay sets the attitude").to_vec());
+            }
+            flights.push((entry.clone(), labels, onboard));
+            for variant in variants {
+                let index = flights.len();
+                let input = variant.apply(&recorded, &stack.mounting, dt);
+                let labels = label(&input, stack);
+                let mut entry = entry.clone();
+                entry.file = format!("flights/{index:04}.csv");
+                let time_s = input.time_s();
+                entry.duration_s = (time_s[time_s.len() - 1] - time_s[0] + f64::from(dt)) as f32;
+                entry.frequency_hz = entry.frequency_hz.map(|f| f * variant.time_scale);
+                entry.seed = variant.noise_seed;
+                entry.recorded = Some(RecordedFlight {
+                    source: name.clone(),
+                    onboard: format!("onboard/{index:04}.csv"),
+                    augmentation: Some(variant),
+                });
+                flights.push((entry, labels, input));
+            }
         }
     }
     if flights.is_empty() {
@@ -208,6 +248,7 @@ pub fn build(
             mapping: mapping_path.to_path_buf(),
             mapping_sha256: sha256(&mapping_bytes),
             logs: hashes,
+            augment: split.augment.clone(),
         }),
         residuals: Vec::new(),
         stack: *stack,

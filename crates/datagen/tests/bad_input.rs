@@ -256,3 +256,17 @@ fn residual_injection_errors_are_one_line_and_write_nothing() {
     assert!(e.contains("empty: holds no recorded logs"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn augmentation_configs_are_checked_naming_the_file_and_key() {
+    let dir = common::scratch("bad-augment");
+    let path = dir.join("augment.toml");
+    std::fs::write(&path, "variants = 2\nseed = 1\ntilt_max_deg = 95.0\n").unwrap();
+    let error = datagen::augment::load(&path).unwrap_err().to_string();
+    assert!(error.contains("augment.toml") && error.contains("tilt_max_deg = 95"), "{error}");
+    std::fs::write(&path, "variants = 2\nseed = 1\ntilt_deg = 5.0\n").unwrap();
+    let error = datagen::augment::load(&path).unwrap_err().to_string();
+    assert!(error.contains("augment.toml") && error.contains("tilt_deg"), "{error}");
+    std::fs::write(&path, "variants = 2\nseed = 1\ntilt_max_deg = 5.0\nfrequency_hz = [2.0, 4.5]\n").unwrap();
+    assert_eq!(datagen::augment::load(&path).unwrap().frequency_hz, Some([2.0, 4.5]));
+}

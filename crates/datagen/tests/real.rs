@@ -147,3 +147,70 @@ fn unusable_logs_are_refused_or_listed() {
     let error = build(&logs, &mapping, &stack, &unknown, true, &scratch.join("d")).unwrap_err().to_string();
     assert!(error.contains("--test \"nope.csv\" is not one of its logs"), "{error}");
 }
+
+#[test]
+fn augmented_variants_come_from_the_training_flights_only_and_are_recorded() {
+    let Some(folder) = common::airpulse_dir("augmented_variants_come_from_the_training_flights_only_and_are_recorded")
+    else {
+        return;
+    };
+    let out = common::scratch("real-augmented");
+    let mapping = common::config("airpulse.toml");
+    let names: Vec<String> =
+        recorded_logs(&folder).unwrap().iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    let augment = datagen::augment::AugmentConfig {
+        variants: 2,
+        seed: 5,
+        tilt_max_deg: 20.0,
+        heading_max_deg: 10.0,
+        gyro_bias_dps: 0.5,
+        acc_bias_g: 0.01,
+        gain_error: 0.02,
+        noise_lsb: 1.0,
+        frequency_hz: Some([2.0, 4.5]),
+    };
+    // The second log validates in full; the third's last 12 s validate, its head trains.
+    let split = RealSplit {
+        validation: vec![names[1].clone()],
+        test: vec![names[0].clone()],
+        validation_tail_s: 12.0,
+        augment: Some(augment.clone()),
+    };
+    let summary = build(&folder, &mapping, &stack(), &split, false, &out.join("a")).unwrap();
+    let manifest = Manifest::load(&out.join("a")).unwrap();
+    assert_eq!(manifest.recorded.as_ref().unwrap().augment.as_ref(), Some(&augment));
+    // Test, validation, the training head and its 2 variants, the validation tail.
+    assert_eq!(summary.generation.flights, 6);
+    let variants: Vec<_> =
+        manifest.flights.iter().filter(|f| f.recorded.as_ref().unwrap().augmentation.is_some()).collect();
+    assert_eq!(variants.len(), 2);
+    let head = manifest
+        .flights
+        .iter()
+        .find(|f| f.split == Split::Train && f.recorded.as_ref().unwrap().augmentation.is_none())
+        .unwrap();
+    for entry in variants {
+        let recorded = entry.recorded.as_ref().unwrap();
+        let variant = recorded.augmentation.unwrap();
+        assert_eq!((recorded.source.as_str(), entry.split), (names[2].as_str(), Split::Train));
+        // Its wingbeat is the drawn one: the time scaling's frequency, found again in the labels.
+        let labels = FlightLog::read(&out.join("a").join(&entry.file)).unwrap();
+        let inputs = FlightLog::read(&out.join("a").join(&recorded.onboard)).unwrap();
+        assert_eq!(labels.len(), inputs.len());
+        let frequency_hz = entry.frequency_hz[0];
+        assert!((2.0..=4.5).contains(&frequency_hz), "{entry:?}");
+        assert!((frequency_hz - head.frequency_hz[0] * variant.time_scale).abs() < 1e-4);
+        let found_hz = 1.0 / (datagen::wingbeat::period_rows_fractional(&labels).unwrap() as f32 * 0.01);
+        assert!((found_hz / frequency_hz - 1.0).abs() < 0.05, "{found_hz} Hz for {frequency_hz} Hz");
+        assert!((entry.duration_s * variant.time_scale / head.duration_s - 1.0).abs() < 0.02, "{entry:?}");
+    }
+    // The same config draws the same flights.
+    build(&folder, &mapping, &stack(), &split, false, &out.join("b")).unwrap();
+    for entry in &manifest.flights {
+        let read = |d: &str| std::fs::read(out.join(d).join(&entry.file)).unwrap();
+        assert!(read("a") == read("b"), "{} differs", entry.file);
+    }
+    let bad = RealSplit { augment: Some(datagen::augment::AugmentConfig { tilt_max_deg: -1.0, ..augment }), ..split };
+    let error = build(&folder, &mapping, &stack(), &bad, false, &out.join("c")).unwrap_err().to_string();
+    assert!(error.contains("augmentation: tilt_max_deg = -1: expected a finite value ≥ 0"), "{error}");
+}

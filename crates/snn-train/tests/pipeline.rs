@@ -50,7 +50,8 @@ fn write_configs(dir: &Path, real_logs: Option<&Path>) -> PathBuf {
         "extends = {}\nout = \"run\"\n{real}\
          datagen_overrides = [\"flight_duration_s=30.0\", \"demonstration_minutes=1.0\", \"synthetic_minutes=1.5\"]\n\
          training_overrides = [\"epochs=2\", \"max_batches_per_epoch=2\", \"batch_size=4\", \"data.window_steps=400\", \"data.stride_steps=400\"]\n\
-         {table}\n[real_training.warm_start]\nepochs = 2\nfine_tune_epochs = 1\n\n[evaluation]\nflights = 1\nflight_s = 15.0\nhover_s = 5.0\nsegment_s = 5.0\nsweep_hz = [2.0, 4.0]\n",
+         {table}\n[real_training.warm_start]\nepochs = 2\nfine_tune_epochs = 1\n\n\
+         [real_training.augment]\nvariants = 1\nseed = 3\ntilt_max_deg = 15.0\nfrequency_hz = [2.0, 4.5]\n\n[evaluation]\nflights = 1\nflight_s = 15.0\nhover_s = 5.0\nsegment_s = 5.0\nsweep_hz = [2.0, 4.0]\n",
         quoted(&configs.join("pipeline.toml"))
     );
     let path = dir.join("pipeline.toml");
@@ -161,6 +162,16 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
             let expected: Vec<String> =
                 others.iter().filter(|l| l.contains("strokvel")).map(|l| l.to_string()).collect();
             assert_eq!(tails, expected, "{name}");
+            // One augmented variant (the test config's `[real_training.augment]`) of each
+            // training flight, from the fold's training logs only: never of the held-out log.
+            let variants: Vec<String> = manifest
+                .flights
+                .iter()
+                .filter(|f| f.recorded.as_ref().unwrap().augmentation.is_some())
+                .inspect(|f| assert_eq!(f.split, datagen::dataset::Split::Train, "{name}"))
+                .map(|f| f.recorded.as_ref().unwrap().source.clone())
+                .collect();
+            assert_eq!(variants, others.iter().map(|l| l.to_string()).collect::<Vec<_>>(), "{name}");
             for network in ["est", "ann-est"] {
                 let metrics = std::fs::read_to_string(fold.join("train").join(network).join("metrics.csv")).unwrap();
                 let header = metrics.lines().next().unwrap();
@@ -454,6 +465,11 @@ fn bad_pipeline_configs_are_refused_naming_the_key() {
     refused(&["real_training.synthetic=\"/nonexistent/datagen.toml\""], "real_training.synthetic");
     refused(&["real_training.validation_tail_s=-1.0"], "real_training.validation_tail_s");
     refused(&["real_training.warm_start.epochs=0"], "key `real_training.warm_start.epochs`: must be ≥ 1");
+    refused(
+        &["real_training.augment.frequency_hz=[4.5, 2.0]"],
+        "key `real_training.augment`: frequency_hz = [4.5, 2]: expected 0 < low ≤ high",
+    );
+    refused(&["real_training.augment.tilt_deg=5.0"], "tilt_deg");
     refused(&["real_training.warm_start.learning_rate_scale=0.0"], "real_training.warm_start.learning_rate_scale");
     refused(
         &["real_training.target_weights.yaw_deg=0.0"],

@@ -127,6 +127,10 @@ pub struct RealTraining {
     /// they trained on, marked as such).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub all_logs: bool,
+    /// Exact-label variants of every fold's training flights (`[real_training.augment]`),
+    /// drawn from the fold's training logs only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augment: Option<datagen::augment::AugmentConfig>,
 }
 
 impl RealTraining {
@@ -455,6 +459,9 @@ impl LoadedPipeline {
             if !(r.validation_tail_s.is_finite() && r.validation_tail_s >= 0.0) {
                 return Err(Error::key(path, "real_training.validation_tail_s", "must be finite and ≥ 0 s"));
             }
+            if let Some(message) = r.augment.as_ref().and_then(datagen::augment::AugmentConfig::invalid) {
+                return Err(Error::key(path, "real_training.augment", message));
+            }
             if let Some(warm) = r.warm_start {
                 if warm.epochs == 0 {
                     return Err(Error::key(path, "real_training.warm_start.epochs", "must be ≥ 1"));
@@ -711,12 +718,23 @@ pub fn run(pipeline: &LoadedPipeline, progress: &dyn PipelineProgress) -> Result
             let dataset_dir = fold_dir.join("real");
             let tail_s = real_training.validation_tail_s;
             let held_out_name = held_out.map_or(&b""[..], |log| log.as_bytes());
-            let fold_hash = hash(&[b"fold", VERSION, real_hash.as_bytes(), held_out_name, &tail_s.to_le_bytes()]);
+            let augment = real_training.augment.as_ref();
+            let augment_text =
+                augment.map(toml::to_string).transpose().map_err(|e| Error::file(&pipeline.path, e.to_string()))?;
+            let fold_hash = hash(&[
+                b"fold",
+                VERSION,
+                real_hash.as_bytes(),
+                held_out_name,
+                &tail_s.to_le_bytes(),
+                augment_text.unwrap_or_default().as_bytes(),
+            ]);
             stages.run(&format!("{prefix}-data"), &fold_hash, &[&dataset_dir], progress, &mut records, |_| {
                 let split = datagen::real::RealSplit {
                     validation: Vec::new(),
                     test: held_out.into_iter().cloned().collect(),
                     validation_tail_s: tail_s,
+                    augment: augment.cloned(),
                 };
                 datagen::real::build(folder, &pipeline.mapping, &stack, &split, true, &dataset_dir).map(drop)
             })?;
