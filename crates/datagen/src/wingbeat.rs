@@ -28,6 +28,103 @@ pub fn period_rows_fractional(log: &FlightLog) -> Option<f64> {
     }
 }
 
+/// The wingbeat phase of every row, rad: the CPG phase when the log has one, otherwise a
+/// phase running at the IMU's wingbeat frequency from the first row (its offset is
+/// arbitrary: a fit of both a sine and a cosine does not need it). `None` without a wingbeat.
+pub fn phase_rad(log: &FlightLog) -> Option<Vec<f32>> {
+    if let Some(phase) = log.get(Column::CpgPhase) {
+        return Some(phase.to_vec());
+    }
+    let period_s = period_rows_fractional(log)? * sample_period_s(log)?;
+    let t0 = log.time_s().first().copied()?;
+    let phase =
+        |t: f64| snn_infer::angle::wrap_phase_rad((std::f64::consts::TAU * ((t - t0) / period_s).fract()) as f32);
+    Some(log.time_s().iter().map(|&t| phase(t)).collect())
+}
+
+/// `values` less their wingbeat oscillation: at each row, a constant plus the first
+/// `harmonics` harmonics of `phase_rad` fitted by least squares over the `window` rows
+/// around it, and the fitted harmonics' value at the row subtracted. The window is centred
+/// (the result trails nothing) and shifted inside the flight at its ends.
+pub fn without_harmonics(values: &[f32], phase_rad: &[f32], window: usize, harmonics: usize) -> Vec<f32> {
+    let n = values.len().min(phase_rad.len());
+    let window = window.clamp(1, n.max(1));
+    let terms = 1 + 2 * harmonics;
+    // Per row: the regressors, 1 then each harmonic's cosine and sine.
+    let regressors = |j: usize| -> Vec<f64> {
+        let phase = f64::from(phase_rad[j]);
+        let mut row = vec![1.0];
+        for h in 1..=harmonics {
+            let (sin, cos) = (h as f64 * phase).sin_cos();
+            row.extend([cos, sin]);
+        }
+        row
+    };
+    // The normal equations' window sums, slid row by row.
+    let mut gram = vec![vec![0.0; terms]; terms];
+    let mut moment = vec![0.0; terms];
+    let add = |j: usize, sign: f64, gram: &mut [Vec<f64>], moment: &mut [f64]| {
+        let x = regressors(j);
+        for a in 0..terms {
+            moment[a] += sign * x[a] * f64::from(values[j]);
+            for b in 0..terms {
+                gram[a][b] += sign * x[a] * x[b];
+            }
+        }
+    };
+    for j in 0..window.min(n) {
+        add(j, 1.0, &mut gram, &mut moment);
+    }
+    let mut start = 0;
+    (0..n)
+        .map(|k| {
+            let wanted = k.saturating_sub(window / 2).min(n - window);
+            while start < wanted {
+                add(start, -1.0, &mut gram, &mut moment);
+                add(start + window, 1.0, &mut gram, &mut moment);
+                start += 1;
+            }
+            let x = regressors(k);
+            // A window without a wingbeat (parked wings: a constant phase) has nothing to fit.
+            let oscillation = match solve(&gram, &moment) {
+                Some(fit) => (1..terms).map(|a| fit[a] * x[a]).sum(),
+                None => 0.0,
+            };
+            (f64::from(values[k]) - oscillation) as f32
+        })
+        .collect()
+}
+
+/// The solution of the symmetric system `a x = b` (Gaussian elimination with partial
+/// pivoting), or `None` when `a` is singular to working precision. One small system per row
+/// (7 × 7 at 3 harmonics): not worth a linear-algebra crate in the build.
+fn solve(a: &[Vec<f64>], b: &[f64]) -> Option<Vec<f64>> {
+    let n = b.len();
+    let mut m: Vec<Vec<f64>> = a.iter().zip(b).map(|(row, &y)| row.iter().copied().chain([y]).collect()).collect();
+    let scale = a.iter().map(|row| row.iter().fold(0.0_f64, |s, v| s.max(v.abs()))).fold(0.0, f64::max);
+    for col in 0..n {
+        let pivot = (col..n).max_by(|&i, &j| m[i][col].abs().total_cmp(&m[j][col].abs()))?;
+        if m[pivot][col].abs() <= 1e-9 * scale {
+            return None;
+        }
+        m.swap(col, pivot);
+        let (upper, lower) = m.split_at_mut(col + 1);
+        let pivot_row = &upper[col];
+        for row in lower {
+            let factor = row[col] / pivot_row[col];
+            for (value, pivot_value) in row[col..].iter_mut().zip(&pivot_row[col..]) {
+                *value -= factor * pivot_value;
+            }
+        }
+    }
+    let mut x = vec![0.0; n];
+    for row in (0..n).rev() {
+        let tail: f64 = (row + 1..n).map(|c| m[row][c] * x[c]).sum();
+        x[row] = (m[row][n] - tail) / m[row][row];
+    }
+    Some(x)
+}
+
 /// `2π` over the mean CPG phase advance per row while flapping (contiguous rows only).
 fn period_from_phase(log: &FlightLog, phase: &[f32]) -> Option<f64> {
     let amplitude = log.get(Column::CpgAmplitude);
@@ -162,6 +259,42 @@ mod tests {
         assert_eq!(period_rows(&log), Some(31));
         let period = period_rows_fractional(&log).unwrap();
         assert!((period - 100.0 / 3.25).abs() < 0.05, "{period}");
+    }
+
+    #[test]
+    fn removing_the_harmonics_leaves_the_slow_part() {
+        // A mean that ramps 2 per second plus three harmonics of a 3.2 Hz beat, and its phase:
+        // a label trailing by half a wingbeat would be 0.3 off.
+        let (rows, dt, hz) = (3000, 0.01, 3.2);
+        let phase: Vec<f32> = (0..rows)
+            .map(|k| snn_infer::angle::wrap_phase_rad((std::f64::consts::TAU * hz * k as f64 * dt) as f32))
+            .collect();
+        let slow = |k: usize| 5.0 + 2.0 * k as f64 * dt;
+        let values: Vec<f32> = (0..rows)
+            .map(|k| {
+                let p = f64::from(phase[k]);
+                (slow(k) + 40.0 * (p + 0.3).sin() + 15.0 * (2.0 * p).cos() + 6.0 * (3.0 * p - 1.0).sin()) as f32
+            })
+            .collect();
+        // A window of 4 beats: 125 rows (4 × 31.25).
+        let cleaned = without_harmonics(&values, &phase, 125, 3);
+        for k in [0, 62, 1000, 2999] {
+            // (A ramp is not quite orthogonal to the harmonics over 3.9 beats: 0.06 leaks.)
+            assert!((f64::from(cleaned[k]) - slow(k)).abs() < 0.1, "row {k}: {} for {}", cleaned[k], slow(k));
+        }
+        // Two harmonics leave the third.
+        let partly = without_harmonics(&values, &phase, 125, 2);
+        let left = (0..rows).map(|k| (f64::from(partly[k]) - slow(k)).abs()).fold(0.0, f64::max);
+        assert!((left - 6.0).abs() < 0.3, "{left}");
+    }
+
+    #[test]
+    fn the_phase_of_a_log_without_a_cpg_runs_at_the_imus_wingbeat() {
+        let log = beating(3.25, 3000);
+        let phase = phase_rad(&log).unwrap();
+        // 3.25 Hz: 0.2042 rad per 10 ms row, also across the 5-row gap at row 100.
+        let step = |k: usize| snn_infer::angle::wrap_phase_rad(phase[k] - phase[k - 1]);
+        assert!((step(50) - 0.2042).abs() < 0.001 && (step(100) - 6.0 * 0.2042).abs() < 0.006, "{}", step(100));
     }
 
     #[test]

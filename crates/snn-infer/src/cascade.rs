@@ -64,6 +64,7 @@ impl Source {
             Channel::YawError => Source::YawError,
             Channel::YawRate
             | Channel::YawRateSlow
+            | Channel::YawRateSteady
             | Channel::OffsetPitch
             | Channel::OffsetYaw
             | Channel::PwmLeft

@@ -33,6 +33,9 @@ pub enum Channel {
     /// The heading rate the IMU implies through the Euler-rate kinematics
     /// ([`crate::heading`]).
     HeadingRateImu = 19,
+    /// The per-step yaw rate less its wingbeat harmonics: no lag, and an integral that
+    /// follows the yaw's.
+    YawRateSteady = 20,
 }
 
 impl Channel {
@@ -41,7 +44,7 @@ impl Channel {
         [Channel::GyroX, Channel::GyroY, Channel::GyroZ, Channel::AccX, Channel::AccY, Channel::AccZ];
 
     /// Every channel, in code order.
-    pub const ALL: [Channel; 19] = [
+    pub const ALL: [Channel; 20] = [
         Channel::GyroX,
         Channel::GyroY,
         Channel::GyroZ,
@@ -61,6 +64,7 @@ impl Channel {
         Channel::PwmRight,
         Channel::YawRateSlow,
         Channel::HeadingRateImu,
+        Channel::YawRateSteady,
     ];
 
     /// The channel of a code.
@@ -90,6 +94,7 @@ impl Channel {
             Channel::PwmRight => "pwm_right_us",
             Channel::YawRateSlow => "yaw_rate_slow_dps",
             Channel::HeadingRateImu => "heading_rate_imu_dps",
+            Channel::YawRateSteady => "yaw_rate_steady_dps",
         }
     }
 
@@ -105,7 +110,7 @@ impl Channel {
 
     /// A yaw rate (the cascade integrates it into the yaw).
     pub fn is_yaw_rate(self) -> bool {
-        matches!(self, Channel::YawRate | Channel::YawRateSlow)
+        matches!(self, Channel::YawRate | Channel::YawRateSlow | Channel::YawRateSteady)
     }
 
     /// The channel of a name.

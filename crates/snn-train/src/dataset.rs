@@ -106,6 +106,11 @@ pub enum Channel {
     /// the flight's wingbeat ([`datagen::wingbeat::period_rows`]); the first rows use what
     /// precedes them.
     YawRateSlow,
+    /// `yaw_rate_steady_dps`: the per-step yaw rate (`yaw_rate_target_dps`) less its
+    /// wingbeat harmonics, fitted over the [`STEADY_WINDOW_BEATS`] wingbeats around each step
+    /// ([`datagen::wingbeat::without_harmonics`]): without the slow rate's one-wingbeat lag,
+    /// and with an integral that follows the yaw's but for the harmonics' swing.
+    YawRateSteady,
     /// `heading_rate_imu_dps`: the heading rate the IMU implies, as the onboard cascade
     /// computes it ([`snn_infer::heading`]) at the dataset's mounting and rate.
     HeadingRateImu,
@@ -117,6 +122,7 @@ impl Channel {
         match name {
             "yaw_error_deg" => return Some(Channel::YawError),
             "yaw_rate_slow_dps" => return Some(Channel::YawRateSlow),
+            "yaw_rate_steady_dps" => return Some(Channel::YawRateSteady),
             "heading_rate_imu_dps" => return Some(Channel::HeadingRateImu),
             _ => {}
         }
@@ -133,6 +139,7 @@ impl Channel {
                 Some(reference.iter().zip(yaw).map(|(r, y)| snn_infer::angle::wrap_deg(r - y)).collect())
             }
             Channel::YawRateSlow => slow_yaw_rate(log),
+            Channel::YawRateSteady => steady_yaw_rate(log),
             Channel::HeadingRateImu => {
                 for column in [Column::GyroX, Column::GyroY, Column::GyroZ, Column::AccX, Column::AccY, Column::AccZ] {
                     log.get(column)?;
@@ -161,6 +168,19 @@ pub fn slow_yaw_rate(log: &FlightLog) -> Option<Vec<f32>> {
             })
             .collect(),
     )
+}
+
+/// Wingbeats over which [`Channel::YawRateSteady`] fits the harmonics.
+pub const STEADY_WINDOW_BEATS: usize = 4;
+/// Harmonics of the wingbeat it removes.
+pub const STEADY_HARMONICS: usize = 3;
+
+/// See [`Channel::YawRateSteady`]; `None` without a yaw rate or a wingbeat.
+pub fn steady_yaw_rate(log: &FlightLog) -> Option<Vec<f32>> {
+    let rate = log.get(Column::YawRateTarget)?;
+    let period = datagen::wingbeat::period_rows(log)?;
+    let phase = datagen::wingbeat::phase_rad(log)?;
+    Some(datagen::wingbeat::without_harmonics(rate, &phase, STEADY_WINDOW_BEATS * period, STEADY_HARMONICS))
 }
 
 /// One flight's scaled signals, `[steps, channels]` row-major.
@@ -522,5 +542,38 @@ mod tests {
         log.set(Column::GyroX, vec![0.0; n]);
         log.set(Column::GyroZ, vec![0.0; n]);
         assert!(slow_yaw_rate(&log).is_none());
+    }
+
+    #[test]
+    fn steady_yaw_rate_cancels_the_wingbeat_without_trailing_it() {
+        // Yaw turning at 40 °/s, then 80 °/s from row 300, through ±180°, with a 3° wingbeat
+        // wobble at 3.125 Hz (32 rows): the steady rate steps with the turn rate, the slow one
+        // a wingbeat later.
+        let (n, dt) = (600, 0.01_f64);
+        let mut log = FlightLog::new((0..n).map(|k| k as f64 * dt).collect());
+        let phase = |k: usize| (std::f64::consts::TAU * 3.125 * k as f64 * dt) as f32;
+        log.set(Column::GapSteps, vec![0.0; n]);
+        log.set(Column::CpgPhase, (0..n).map(|k| snn_infer::angle::wrap_phase_rad(phase(k))).collect());
+        log.set(Column::CpgAmplitude, vec![60.0; n]);
+        let turned = |k: usize| if k < 300 { 0.4 * k as f32 } else { 120.0 + 0.8 * (k - 300) as f32 };
+        log.set(
+            Column::Yaw,
+            (0..n).map(|k| snn_infer::angle::wrap_deg(150.0 + turned(k) + 3.0 * phase(k).sin())).collect(),
+        );
+        log.derive_yaw_rate_target(dt as f32);
+        let stack: snn_infer::stack::StackConfig =
+            datagen::config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/stack.toml"), &[])
+                .unwrap();
+        let steady = Channel::from_name("yaw_rate_steady_dps").unwrap().values(&log, &stack.onboard()).unwrap();
+        let slow = slow_yaw_rate(&log).unwrap();
+        // Away from the first row (no predecessor: rate 0) and from the step, whose window
+        // mixes both rates.
+        for k in (130..230).chain(370..600) {
+            let expected = if k < 300 { 40.0 } else { 80.0 };
+            assert!((steady[k] - expected).abs() < 0.5, "row {k}: {}", steady[k]);
+        }
+        // Half a wingbeat after the step the steady rate has turned; the slow one is halfway.
+        assert!(steady[316] > 70.0 && (slow[316] - 60.0).abs() < 3.0, "{} {}", steady[316], slow[316]);
+        assert!(snn_infer::channel::Channel::from_name("yaw_rate_steady_dps").unwrap().is_yaw_rate());
     }
 }

@@ -226,7 +226,7 @@ pub fn parity_vector(
         return Err(Error::key(
             &estimator.0.path,
             "data.targets",
-            "a cascade's estimator must output roll_deg, pitch_deg and a yaw rate (yaw_rate_slow_dps or yaw_rate_target_dps)",
+            "a cascade's estimator must output roll_deg, pitch_deg and a yaw rate (yaw_rate_slow_dps, yaw_rate_steady_dps or yaw_rate_target_dps)",
         ));
     };
     let no = estimator_trace.output_count;
