@@ -212,14 +212,18 @@ pub fn build(
             let variants = augment.map(|a| a.variants(name, wingbeat_hz)).unwrap_or_default();
             // The replayed attitude separates gravity in a variant's time scaling; the replay
             // over the variant starts (and re-anchors) from its rotated copy.
-            let mut recorded = onboard.clone();
-            for column in Column::ATTITUDE {
-                recorded.set(column, labels.get(column).expect("the replay sets the attitude").to_vec());
-            }
+            let recorded = (!variants.is_empty()).then(|| {
+                let mut recorded = onboard.clone();
+                for column in Column::ATTITUDE {
+                    recorded.set(column, labels.get(column).expect("the replay sets the attitude").to_vec());
+                }
+                recorded
+            });
             flights.push((entry.clone(), labels, onboard));
             for variant in variants {
+                let recorded = recorded.as_ref().expect("made where there are variants");
                 let index = flights.len();
-                let input = variant.apply(&recorded, &stack.mounting, dt);
+                let input = variant.apply(recorded, &stack.mounting, dt);
                 let labels = label(&input, stack);
                 let mut entry = entry.clone();
                 entry.file = format!("flights/{index:04}.csv");

@@ -51,20 +51,22 @@ pub fn without_harmonics(values: &[f32], phase_rad: &[f32], window: usize, harmo
     let window = window.clamp(1, n.max(1));
     let terms = 1 + 2 * harmonics;
     // Per row: the regressors, 1 then each harmonic's cosine and sine.
-    let regressors = |j: usize| -> Vec<f64> {
-        let phase = f64::from(phase_rad[j]);
-        let mut row = vec![1.0];
-        for h in 1..=harmonics {
-            let (sin, cos) = (h as f64 * phase).sin_cos();
-            row.extend([cos, sin]);
-        }
-        row
-    };
+    let regressors: Vec<Vec<f64>> = phase_rad[..n]
+        .iter()
+        .map(|&phase| {
+            let mut row = vec![1.0];
+            for h in 1..=harmonics {
+                let (sin, cos) = (h as f64 * f64::from(phase)).sin_cos();
+                row.extend([cos, sin]);
+            }
+            row
+        })
+        .collect();
     // The normal equations' window sums, slid row by row.
     let mut gram = vec![vec![0.0; terms]; terms];
     let mut moment = vec![0.0; terms];
     let add = |j: usize, sign: f64, gram: &mut [Vec<f64>], moment: &mut [f64]| {
-        let x = regressors(j);
+        let x = &regressors[j];
         for a in 0..terms {
             moment[a] += sign * x[a] * f64::from(values[j]);
             for b in 0..terms {
@@ -84,7 +86,7 @@ pub fn without_harmonics(values: &[f32], phase_rad: &[f32], window: usize, harmo
                 add(start + window, 1.0, &mut gram, &mut moment);
                 start += 1;
             }
-            let x = regressors(k);
+            let x = &regressors[k];
             // A window without a wingbeat (parked wings: a constant phase) has nothing to fit.
             let oscillation = match solve(&gram, &moment) {
                 Some(fit) => (1..terms).map(|a| fit[a] * x[a]).sum(),
