@@ -22,6 +22,7 @@ pub mod residual;
 pub mod scenario;
 pub mod simulator;
 pub mod spectral;
+pub mod testing;
 pub mod units;
 pub mod unwrap;
 pub mod validation;

@@ -1,5 +1,5 @@
 //! The three real AirPulse logs import and replay, and the replay reproduces the onboard
-//! stack. Needs `AIRPULSE_DIR` (set by `.ci/run`); skipped loudly without it.
+//! stack. Needs the real logs (`datagen::testing::airpulse_dir`); skipped loudly without them.
 
 mod common;
 

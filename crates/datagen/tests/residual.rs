@@ -1,6 +1,6 @@
 //! Residual injection: what a flight's IMU gets from a residual library, the refusals, and the
-//! residuals of the real logs (those need `AIRPULSE_DIR`, set by `.ci/run`; skipped loudly
-//! without it).
+//! residuals of the real logs (those need them, `datagen::testing::airpulse_dir`; skipped
+//! loudly without them).
 
 mod common;
 

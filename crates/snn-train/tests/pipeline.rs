@@ -1,7 +1,7 @@
 //! The pipeline end to end on a tiny config (small networks, 2.5 min of data): every
 //! stage's output exists and parses, a re-run skips everything, a changed input redoes
-//! exactly the stages downstream of it. With `AIRPULSE_DIR` (set by `.ci/run`) the real
-//! logs are imported and evaluated too.
+//! exactly the stages downstream of it. With the real logs
+//! ([`datagen::testing::airpulse_dir`]) they are imported and evaluated too.
 
 mod common;
 
@@ -94,10 +94,7 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
     let dir = std::env::temp_dir().join(format!("snn-train-test-pipeline-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let real = std::env::var_os("AIRPULSE_DIR").map(PathBuf::from);
-    if real.is_none() {
-        eprintln!("NOTE: AIRPULSE_DIR is not set: the pipeline test runs without real logs");
-    }
+    let real = datagen::testing::airpulse_dir(&repo(), "the real-log stages of tiny_pipeline_end_to_end");
     let config = write_configs(&dir, real.as_deref());
 
     // The CLI, as the README runs it: the tables end up on stdout.

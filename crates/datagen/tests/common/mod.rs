@@ -21,25 +21,9 @@ pub fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-/// The folder of the real AirPulse logs, from `AIRPULSE_DIR`; `None` (with a loud note)
-/// when it is not set, so that tests depending on it are skipped visibly.
+/// The folder of the real AirPulse logs ([`datagen::testing::airpulse_dir`]); `None`, with a
+/// note that shows, when there are none, so that tests depending on them are skipped visibly.
 pub fn airpulse_dir(test: &str) -> Option<PathBuf> {
-    match std::env::var_os("AIRPULSE_DIR") {
-        Some(dir) => {
-            let dir = PathBuf::from(dir);
-            assert!(dir.is_dir(), "AIRPULSE_DIR={} is not a directory", dir.display());
-            Some(dir)
-        }
-        None => {
-            // Straight to the stderr handle: the test harness captures `eprintln!`, and a
-            // skip must be seen.
-            use std::io::Write;
-            let _ = writeln!(
-                std::io::stderr(),
-                "SKIPPED {test}: AIRPULSE_DIR is not set (.ci/run sets it to ../shared/data/airpulse)"
-            );
-            None
-        }
-    }
+    datagen::testing::airpulse_dir(&repo(), test)
 }
 pub mod synthetic;
