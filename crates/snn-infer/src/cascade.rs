@@ -20,10 +20,11 @@ use crate::cpg::Offsets;
 use crate::failsafe::{Admitted, Health, InputGuard};
 use crate::flight::{Command, Controller, Estimate, Estimator, ImuSample, References};
 use crate::heading::KinematicHeading;
+use crate::mounting::Mounting;
 use crate::onboard::OnboardConfig;
 use crate::pwm::Pulses;
 use crate::runtime::{NetworkRuntime, Signals};
-use crate::yaw::YawIntegrator;
+use crate::yaw::{YawIntegrator, YawRateHead};
 
 /// Where a network input comes from onboard.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,6 +66,7 @@ impl Source {
             Channel::YawRate
             | Channel::YawRateSlow
             | Channel::YawRateSteady
+            | Channel::YawRateCorrection
             | Channel::OffsetPitch
             | Channel::OffsetYaw
             | Channel::PwmLeft
@@ -150,15 +152,17 @@ fn sources(network: &Network<'_>, imu_only: bool, onboard: &OnboardConfig) -> Re
 struct EstimatorOutputs {
     roll: usize,
     pitch: usize,
-    yaw_rate: usize,
+    yaw_rate: YawRateHead,
 }
 
-/// An estimator network: IMU channels in; roll, pitch and yaw rate out; yaw integrated.
+/// An estimator network: IMU channels in; roll, pitch and a yaw rate (or the kinematic yaw
+/// head's correction: [`YawRateHead`]) out; yaw integrated.
 #[derive(Debug, Clone)]
 pub struct NetworkEstimator<R> {
     runtime: R,
     inputs: InputAssembly,
     outputs: EstimatorOutputs,
+    mounting: Mounting,
     yaw: YawIntegrator,
     yaw_rate_dps: f32,
 }
@@ -169,15 +173,20 @@ impl<R: NetworkRuntime> NetworkEstimator<R> {
     pub fn new(runtime: R, onboard: &OnboardConfig) -> Result<Self, ArtifactError> {
         let network = runtime.network();
         let inputs = sources(network, true, onboard)?;
-        let yaw_rate = network.output_channels().iter().position(|c| c.is_yaw_rate());
+        let yaw_rate = YawRateHead::of(network.output_channels());
         let outputs = match (network.output_index(Channel::Roll), network.output_index(Channel::Pitch), yaw_rate) {
             (Some(roll), Some(pitch), Some(yaw_rate)) => EstimatorOutputs { roll, pitch, yaw_rate },
-            _ => return Err(ArtifactError::Wiring("estimator outputs must include roll, pitch and a yaw rate")),
+            _ => {
+                return Err(ArtifactError::Wiring(
+                    "estimator outputs must include roll, pitch and a yaw rate or its correction",
+                ));
+            }
         };
         Ok(NetworkEstimator {
             runtime,
             inputs,
             outputs,
+            mounting: onboard.mounting,
             yaw: YawIntegrator::new(0.0, onboard.sample_period_s()),
             yaw_rate_dps: 0.0,
         })
@@ -204,9 +213,10 @@ impl<R: NetworkRuntime> Estimator for NetworkEstimator<R> {
         let input = self.inputs.assemble(&Estimate::default(), imu, &References::default());
         let mut output = [0.0_f32; MAX_IO];
         self.runtime.step(&input, &mut output);
-        self.yaw_rate_dps = output[self.outputs.yaw_rate];
+        let (roll, pitch) = (output[self.outputs.roll], output[self.outputs.pitch]);
+        self.yaw_rate_dps = self.outputs.yaw_rate.yaw_rate_dps(&output, roll, pitch, imu.gyro_dps, &self.mounting);
         let yaw = self.yaw.update(self.yaw_rate_dps);
-        Estimate { attitude_deg: [output[self.outputs.roll], output[self.outputs.pitch], yaw] }
+        Estimate { attitude_deg: [roll, pitch, yaw] }
     }
 
     /// The network's state; the yaw keeps its heading (integration restarts from it).
@@ -641,5 +651,33 @@ mod tests {
         let e = buffer.parse().unwrap().estimator().unwrap();
         let refused = NetworkEstimator::new(EventSnn::new(e, LifArrays::<4>::new()).unwrap(), &airpulse()).err();
         assert!(matches!(refused, Some(ArtifactError::Wiring(_))));
+    }
+
+    #[test]
+    fn an_estimator_writing_a_correction_integrates_the_kinematic_head() {
+        let mut spec = estimator_spec();
+        spec.output_channels[2] = Channel::YawRateCorrection;
+        let buffer = ArtifactBuf::new(&build(&airpulse(), &[spec.clone()]));
+        let onboard = airpulse();
+        let e = buffer.parse().unwrap().estimator().unwrap();
+        let mut estimator = NetworkEstimator::new(EventSnn::new(e, LifArrays::<4>::new()).unwrap(), &onboard).unwrap();
+        // The same network writing a yaw rate gives the raw outputs to compare with.
+        spec.output_channels[2] = Channel::YawRate;
+        let raw_buffer = ArtifactBuf::new(&build(&airpulse(), &[spec]));
+        let raw = raw_buffer.parse().unwrap().estimator().unwrap();
+        let mut raw = NetworkEstimator::new(EventSnn::new(raw, LifArrays::<4>::new()).unwrap(), &onboard).unwrap();
+        let mut yaw = YawIntegrator::new(0.0, onboard.sample_period_s());
+        for k in 0..50 {
+            let sample = clean(k);
+            let estimate = estimator.estimate(&sample);
+            let out = raw.estimate(&sample);
+            let [roll, pitch, _] = out.attitude_deg;
+            assert_eq!(estimate.attitude_deg[..2], out.attitude_deg[..2], "step {k}");
+            let bound = crate::yaw::MAX_YAW_RATE_CORRECTION_DPS;
+            let kinematic = crate::heading::heading_rate_at_dps(&onboard.mounting, sample.gyro_dps, roll, pitch);
+            let expected = kinematic + raw.yaw_rate_dps().clamp(-bound, bound);
+            assert_eq!(estimator.yaw_rate_dps(), expected, "step {k}");
+            assert_eq!(estimate.attitude_deg[2], yaw.update(expected), "step {k}");
+        }
     }
 }

@@ -36,6 +36,9 @@ pub enum Channel {
     /// The per-step yaw rate less its wingbeat harmonics: no lag, and an integral that
     /// follows the yaw's.
     YawRateSteady = 20,
+    /// The yaw rate less the heading rate the Euler kinematics give at the estimator's own
+    /// roll and pitch, bounded: the output of the kinematic yaw head ([`crate::yaw::YawRateHead`]).
+    YawRateCorrection = 21,
 }
 
 impl Channel {
@@ -44,7 +47,7 @@ impl Channel {
         [Channel::GyroX, Channel::GyroY, Channel::GyroZ, Channel::AccX, Channel::AccY, Channel::AccZ];
 
     /// Every channel, in code order.
-    pub const ALL: [Channel; 20] = [
+    pub const ALL: [Channel; 21] = [
         Channel::GyroX,
         Channel::GyroY,
         Channel::GyroZ,
@@ -65,6 +68,7 @@ impl Channel {
         Channel::YawRateSlow,
         Channel::HeadingRateImu,
         Channel::YawRateSteady,
+        Channel::YawRateCorrection,
     ];
 
     /// The channel of a code.
@@ -95,6 +99,7 @@ impl Channel {
             Channel::YawRateSlow => "yaw_rate_slow_dps",
             Channel::HeadingRateImu => "heading_rate_imu_dps",
             Channel::YawRateSteady => "yaw_rate_steady_dps",
+            Channel::YawRateCorrection => "yaw_rate_correction_dps",
         }
     }
 

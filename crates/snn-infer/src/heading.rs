@@ -54,19 +54,11 @@ impl KinematicHeading {
         let [ax, ay, az] = acc_g;
         let roll = libm::atan2f(ay, az) + self.swing_rad[0];
         let pitch = libm::atan2f(-ax, libm::sqrtf(ay * ay + az * az)) + self.swing_rad[1];
-        let max_tilt = MAX_TILT_DEG.to_radians();
-        let pitch = pitch.clamp(-max_tilt, max_tilt);
-        let [p, q, r] = gyro.map(f32::to_radians);
-        let (sin_roll, cos_roll) = (libm::sinf(roll), libm::cosf(roll));
-        let cos_pitch = libm::cosf(pitch);
-        // About the heading's axis, and the Euler rates of roll and pitch it implies.
-        let vertical = q * sin_roll + r * cos_roll;
-        let roll_rate = p + vertical * libm::tanf(pitch);
-        let pitch_rate = q * cos_roll - r * sin_roll;
+        let [roll_rate, pitch_rate, heading_rate] = euler_rates(gyro.map(f32::to_radians), roll, pitch);
         let keep = 1.0 - blend;
         self.swing_rad[0] = keep * (self.swing_rad[0] + roll_rate * self.sample_period_s);
         self.swing_rad[1] = keep * (self.swing_rad[1] + pitch_rate * self.sample_period_s);
-        self.heading_rate_dps = (vertical / cos_pitch).to_degrees();
+        self.heading_rate_dps = heading_rate.to_degrees();
         self.heading_rate_dps
     }
 
@@ -79,6 +71,28 @@ impl KinematicHeading {
     pub fn reset(&mut self) {
         *self = KinematicHeading::new(self.mounting, self.sample_period_s);
     }
+}
+
+/// The heading rate at a known attitude, deg/s: the Euler kinematics of the IMU's body rates
+/// (`gyro_dps`, body axes) at the roll and pitch an estimator outputs (body convention, deg) —
+/// the kinematic yaw head's term ([`crate::yaw::YawRateHead`]). Unlike [`KinematicHeading`],
+/// it keeps no state: the attitude within the wingbeat is the estimator's.
+pub fn heading_rate_at_dps(mounting: &Mounting, gyro_dps: [f32; 3], roll_deg: f32, pitch_deg: f32) -> f32 {
+    let [roll, pitch, _] = mounting.fc_euler_from_body([roll_deg, pitch_deg, 0.0]).map(f32::to_radians);
+    let gyro = mounting.fc_from_body(gyro_dps).map(f32::to_radians);
+    euler_rates(gyro, roll, pitch)[2].to_degrees()
+}
+
+/// The Euler angle rates (roll, pitch, heading; rad/s) of body rates `[p, q, r]` (rad/s) at
+/// `roll` and `pitch` (rad), flight-controller frame, ZYX; the pitch is clamped short of the
+/// singularity ([`MAX_TILT_DEG`]).
+fn euler_rates([p, q, r]: [f32; 3], roll: f32, pitch: f32) -> [f32; 3] {
+    let max_tilt = MAX_TILT_DEG.to_radians();
+    let pitch = pitch.clamp(-max_tilt, max_tilt);
+    let (sin_roll, cos_roll) = (libm::sinf(roll), libm::cosf(roll));
+    // About the heading's axis, and the Euler rates of roll and pitch it implies.
+    let vertical = q * sin_roll + r * cos_roll;
+    [p + vertical * libm::tanf(pitch), q * cos_roll - r * sin_roll, vertical / libm::cosf(pitch)]
 }
 
 #[cfg(test)]
@@ -178,6 +192,24 @@ mod tests {
         let (gyro_z_airpulse, heading_airpulse) = coning_flight(airpulse(), 1100);
         assert!((gyro_z_airpulse - gyro_z).abs() < 1e-3);
         assert!((heading_airpulse - heading).abs() < 1e-3);
+    }
+
+    #[test]
+    fn at_a_known_attitude_the_heading_rate_is_the_euler_kinematics() {
+        // Rolled 20° and pitched −30° (FC frame), turning at 40 °/s about the world vertical
+        // with no roll or pitch rate: body rates (−sin θ, sin φ·cos θ, cos φ·cos θ)·ψ̇.
+        let (phi, theta) = (20.0_f32.to_radians(), (-30.0_f32).to_radians());
+        let fc_gyro = [-libm::sinf(theta), libm::sinf(phi) * libm::cosf(theta), libm::cosf(phi) * libm::cosf(theta)]
+            .map(|x| 40.0 * x);
+        let rate = heading_rate_at_dps(&Mounting::IDENTITY, fc_gyro, 20.0, -30.0);
+        assert!((rate - 40.0).abs() < 1e-3, "{rate}");
+        // Through the robot's mounting: the same motion in body axes and body-convention angles.
+        let m = airpulse();
+        let [roll, pitch, _] = m.body_euler_from_fc([20.0, -30.0, 0.0]);
+        let rate = heading_rate_at_dps(&m, m.body_from_fc(fc_gyro), roll, pitch);
+        assert!((rate - 40.0).abs() < 1e-3, "{rate}");
+        // A pure roll rate does not turn the heading at any attitude.
+        assert!(heading_rate_at_dps(&Mounting::IDENTITY, [50.0, 0.0, 0.0], 20.0, -30.0).abs() < 1e-4);
     }
 
     #[test]

@@ -1,7 +1,63 @@
 //! Yaw reconstructed from the estimator's yaw rate: trapezoidal integration,
-//! `ψ[t] = ψ[t−1] + dt/2·(ψ̇[t−1] + ψ̇[t])`, wrapped to [−180°, 180°), with reset.
+//! `ψ[t] = ψ[t−1] + dt/2·(ψ̇[t−1] + ψ̇[t])`, wrapped to [−180°, 180°), with reset; and where
+//! the rate comes from in the estimator's outputs ([`YawRateHead`]).
 
 use crate::angle::wrap_deg;
+use crate::channel::Channel;
+use crate::heading::heading_rate_at_dps;
+use crate::mounting::Mounting;
+
+/// Largest correction the kinematic yaw head takes from its network, deg/s. The label it is
+/// trained on (the yaw rate less the kinematics at the logged attitude, without its wingbeat
+/// harmonics) has a mean within ±0.5 °/s on each of the robot's logs but brief excursions
+/// of 25–80 °/s (99th percentile) where Madgwick's accelerometer step turns its Euler yaw,
+/// and those carry its integral: at this bound the label's integral stays within 0.2–2.2° of
+/// the yaw per 10 s segment, at 10 °/s it is no better than no correction at all. The bound
+/// keeps a wild output from spinning the yaw; the label's near-zero mean, not the bound, is
+/// what keeps a trained network from adding an offset of its own.
+pub const MAX_YAW_RATE_CORRECTION_DPS: f32 = 50.0;
+
+/// Where an estimator's yaw rate comes from in its outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum YawRateHead {
+    /// An output is the yaw rate ([`Channel::is_yaw_rate`]).
+    Direct { rate: usize },
+    /// The kinematic yaw head: the heading rate of the IMU's body rates at the estimator's own
+    /// roll and pitch ([`heading_rate_at_dps`]) plus an output's correction
+    /// ([`Channel::YawRateCorrection`]), clamped to ±[`MAX_YAW_RATE_CORRECTION_DPS`]. A skip
+    /// connection on the output: a gyro offset passes into the yaw as it does in Madgwick, and
+    /// the network can add at most the bound of its own.
+    Kinematic { correction: usize },
+}
+
+impl YawRateHead {
+    /// The head of a network writing `outputs`, if one of them is a yaw rate or its correction.
+    pub fn of(outputs: &[Channel]) -> Option<YawRateHead> {
+        if let Some(correction) = outputs.iter().position(|c| *c == Channel::YawRateCorrection) {
+            return Some(YawRateHead::Kinematic { correction });
+        }
+        outputs.iter().position(|c| c.is_yaw_rate()).map(|rate| YawRateHead::Direct { rate })
+    }
+
+    /// The yaw rate, deg/s, of one step's network `outputs`, the roll and pitch estimated from
+    /// them (deg) and the IMU's body rates (deg/s) at `mounting`.
+    pub fn yaw_rate_dps(
+        self,
+        outputs: &[f32],
+        roll_deg: f32,
+        pitch_deg: f32,
+        gyro_dps: [f32; 3],
+        mounting: &Mounting,
+    ) -> f32 {
+        match self {
+            YawRateHead::Direct { rate } => outputs[rate],
+            YawRateHead::Kinematic { correction } => {
+                let bound = MAX_YAW_RATE_CORRECTION_DPS;
+                heading_rate_at_dps(mounting, gyro_dps, roll_deg, pitch_deg) + outputs[correction].clamp(-bound, bound)
+            }
+        }
+    }
+}
 
 /// The integrator.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,6 +96,29 @@ impl YawIntegrator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_kinematic_head_adds_a_bounded_correction_to_the_euler_kinematics() {
+        let outputs = [Channel::Roll, Channel::YawRateCorrection, Channel::Pitch];
+        let head = YawRateHead::of(&outputs).unwrap();
+        assert_eq!(head, YawRateHead::Kinematic { correction: 1 });
+        // Level: the heading rate is the gyro's z; pitched −60° with no roll, a body rate
+        // r reads as r / cos 60° = 2r.
+        let m = Mounting::IDENTITY;
+        assert!((head.yaw_rate_dps(&[0.0, 3.0, 0.0], 0.0, 0.0, [0.0, 0.0, 20.0], &m) - 23.0).abs() < 1e-4);
+        assert!((head.yaw_rate_dps(&[0.0, -3.0, 0.0], 0.0, -60.0, [0.0, 0.0, 20.0], &m) - 37.0).abs() < 1e-3);
+        // A correction beyond the bound is clamped to it.
+        let wild = head.yaw_rate_dps(&[0.0, -500.0, 0.0], 0.0, 0.0, [0.0, 0.0, 20.0], &m);
+        assert!((wild - (20.0 - MAX_YAW_RATE_CORRECTION_DPS)).abs() < 1e-4, "{wild}");
+    }
+
+    #[test]
+    fn a_yaw_rate_output_is_read_as_it_is() {
+        let head = YawRateHead::of(&[Channel::Roll, Channel::Pitch, Channel::YawRateSteady]).unwrap();
+        assert_eq!(head, YawRateHead::Direct { rate: 2 });
+        assert_eq!(head.yaw_rate_dps(&[1.0, 2.0, 7.5], 1.0, 2.0, [0.0, 0.0, 99.0], &Mounting::IDENTITY), 7.5);
+        assert_eq!(YawRateHead::of(&[Channel::Roll, Channel::Pitch]), None);
+    }
 
     #[test]
     fn trapezoids_and_wrap() {

@@ -18,8 +18,9 @@ use std::path::{Path, PathBuf};
 use datagen::dataset::{Manifest, Split};
 use datagen::log::{Column, FlightLog};
 use serde::{Deserialize, Serialize};
-use snn_infer::heading::KinematicHeading;
+use snn_infer::heading::{KinematicHeading, heading_rate_at_dps};
 use snn_infer::onboard::OnboardConfig;
+use snn_infer::yaw::MAX_YAW_RATE_CORRECTION_DPS;
 
 use crate::error::{Error, Result};
 
@@ -114,6 +115,11 @@ pub enum Channel {
     /// `heading_rate_imu_dps`: the heading rate the IMU implies, as the onboard cascade
     /// computes it ([`snn_infer::heading`]) at the dataset's mounting and rate.
     HeadingRateImu,
+    /// `yaw_rate_correction_dps`: what the kinematic yaw head ([`snn_infer::yaw::YawRateHead`])
+    /// learns — the per-step yaw rate less the heading rate of the IMU's body rates at the
+    /// labelled roll and pitch, without its wingbeat harmonics (as [`Channel::YawRateSteady`]),
+    /// clamped to the head's bound.
+    YawRateCorrection,
 }
 
 impl Channel {
@@ -124,6 +130,7 @@ impl Channel {
             "yaw_rate_slow_dps" => return Some(Channel::YawRateSlow),
             "yaw_rate_steady_dps" => return Some(Channel::YawRateSteady),
             "heading_rate_imu_dps" => return Some(Channel::HeadingRateImu),
+            "yaw_rate_correction_dps" => return Some(Channel::YawRateCorrection),
             _ => {}
         }
         Column::from_name(name).filter(|c| *c != Column::GapSteps).map(Channel::Column)
@@ -141,14 +148,21 @@ impl Channel {
             Channel::YawRateSlow => slow_yaw_rate(log),
             Channel::YawRateSteady => steady_yaw_rate(log),
             Channel::HeadingRateImu => {
-                for column in [Column::GyroX, Column::GyroY, Column::GyroZ, Column::AccX, Column::AccY, Column::AccZ] {
-                    log.get(column)?;
-                }
+                has_imu(log)?;
                 let mut heading = KinematicHeading::new(onboard.mounting, onboard.sample_period_s());
                 Some((0..log.len()).map(|k| heading.update(&log.imu(k))).collect())
             }
+            Channel::YawRateCorrection => yaw_rate_correction(log, onboard),
         }
     }
+}
+
+/// `Some` when the flight has all six IMU columns.
+fn has_imu(log: &FlightLog) -> Option<()> {
+    for column in [Column::GyroX, Column::GyroY, Column::GyroZ, Column::AccX, Column::AccY, Column::AccZ] {
+        log.get(column)?;
+    }
+    Some(())
 }
 
 /// See [`Channel::YawRateSlow`]; `None` without yaw or a wingbeat (the period comes from the
@@ -181,6 +195,22 @@ pub fn steady_yaw_rate(log: &FlightLog) -> Option<Vec<f32>> {
     let period = datagen::wingbeat::period_rows(log)?;
     let phase = datagen::wingbeat::phase_rad(log)?;
     Some(datagen::wingbeat::without_harmonics(rate, &phase, STEADY_WINDOW_BEATS * period, STEADY_HARMONICS))
+}
+
+/// See [`Channel::YawRateCorrection`]; `None` without the IMU, the attitude, a yaw rate or a
+/// wingbeat. The harmonics come off before the clamp, so that the bound cuts the slow
+/// correction, not the wingbeat's swing in it.
+pub fn yaw_rate_correction(log: &FlightLog, onboard: &OnboardConfig) -> Option<Vec<f32>> {
+    has_imu(log)?;
+    let (roll, pitch, rate) = (log.get(Column::Roll)?, log.get(Column::Pitch)?, log.get(Column::YawRateTarget)?);
+    let period = datagen::wingbeat::period_rows(log)?;
+    let phase = datagen::wingbeat::phase_rad(log)?;
+    let residual: Vec<f32> = (0..log.len())
+        .map(|k| rate[k] - heading_rate_at_dps(&onboard.mounting, log.imu(k).gyro_dps, roll[k], pitch[k]))
+        .collect();
+    let bound = MAX_YAW_RATE_CORRECTION_DPS;
+    let slow = datagen::wingbeat::without_harmonics(&residual, &phase, STEADY_WINDOW_BEATS * period, STEADY_HARMONICS);
+    Some(slow.into_iter().map(|c| c.clamp(-bound, bound)).collect())
 }
 
 /// One flight's scaled signals, `[steps, channels]` row-major.
@@ -575,5 +605,48 @@ mod tests {
         // Half a wingbeat after the step the steady rate has turned; the slow one is halfway.
         assert!(steady[316] > 70.0 && (slow[316] - 60.0).abs() < 3.0, "{} {}", steady[316], slow[316]);
         assert!(snn_infer::channel::Channel::from_name("yaw_rate_steady_dps").unwrap().is_yaw_rate());
+    }
+
+    #[test]
+    fn the_yaw_rate_correction_is_what_the_kinematics_miss_without_the_wingbeat_and_bounded() {
+        // Pitched 30° nose down (FC frame), turning about the vertical at 40 °/s with a ±30 °/s
+        // wingbeat swing (3.125 Hz): body rates (−sin θ, 0, cos θ)·ψ̇. The labelled rate is the
+        // turn plus `offset` plus a second harmonic: the correction is `offset`, clamped.
+        let (n, dt) = (600, 0.01_f64);
+        let stack: snn_infer::stack::StackConfig =
+            datagen::config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/stack.toml"), &[])
+                .unwrap();
+        let onboard = stack.onboard();
+        let m = onboard.mounting;
+        let phase = |k: usize| (std::f64::consts::TAU * 3.125 * k as f64 * dt) as f32;
+        let turn = |k: usize| 40.0 + 30.0 * phase(k).sin();
+        let theta = (-30.0_f32).to_radians();
+        let mut log = FlightLog::new((0..n).map(|k| k as f64 * dt).collect());
+        log.set(Column::GapSteps, vec![0.0; n]);
+        log.set(Column::CpgPhase, (0..n).map(|k| snn_infer::angle::wrap_phase_rad(phase(k))).collect());
+        log.set(Column::CpgAmplitude, vec![60.0; n]);
+        let [roll, pitch, _] = m.body_euler_from_fc([0.0, -30.0, 0.0]);
+        log.set(Column::Roll, vec![roll; n]);
+        log.set(Column::Pitch, vec![pitch; n]);
+        let gyro: Vec<[f32; 3]> =
+            (0..n).map(|k| m.body_from_fc([-theta.sin() * turn(k), 0.0, theta.cos() * turn(k)])).collect();
+        let acc = m.body_from_fc([-theta.sin(), 0.0, theta.cos()]);
+        for (axis, (g, a)) in
+            [(Column::GyroX, Column::AccX), (Column::GyroY, Column::AccY), (Column::GyroZ, Column::AccZ)]
+                .into_iter()
+                .enumerate()
+        {
+            log.set(g, gyro.iter().map(|v| v[axis]).collect());
+            log.set(a, vec![acc[axis]; n]);
+        }
+        for (offset, expected) in [(3.0_f32, 3.0_f32), (-4.5, -4.5), (25.0, MAX_YAW_RATE_CORRECTION_DPS)] {
+            log.set(Column::YawRateTarget, (0..n).map(|k| turn(k) + offset + 8.0 * (2.0 * phase(k)).cos()).collect());
+            let correction = Channel::from_name("yaw_rate_correction_dps").unwrap().values(&log, &onboard).unwrap();
+            for (k, c) in correction.iter().enumerate() {
+                assert!((c - expected).abs() < 0.01, "offset {offset}, row {k}: {c}");
+            }
+        }
+        log.remove(Column::Pitch);
+        assert!(yaw_rate_correction(&log, &onboard).is_none());
     }
 }

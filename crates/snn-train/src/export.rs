@@ -27,7 +27,7 @@ use snn_infer::flight::{Estimate, References};
 use snn_infer::onboard::OnboardConfig;
 use snn_infer::runtime::{AnnVecs, DenseAnn, DenseSnn, EventSnn, LifStorage, LifVecs, NetworkRuntime};
 use snn_infer::stack::StackConfig;
-use snn_infer::yaw::YawIntegrator;
+use snn_infer::yaw::{YawIntegrator, YawRateHead};
 
 use crate::config::Resolved;
 use crate::deployment::onboard_cascade;
@@ -221,12 +221,12 @@ pub fn parity_vector(
     // The cascade's controller inputs, from the estimator's outputs.
     let outputs = channels(estimator.0, &estimator.0.config.data.targets, "targets")?;
     let find = |wanted: Channel| outputs.iter().position(|c| *c == wanted);
-    let yaw_rate = outputs.iter().position(|c| c.is_yaw_rate());
-    let (Some(roll), Some(pitch), Some(rate)) = (find(Channel::Roll), find(Channel::Pitch), yaw_rate) else {
+    let (Some(roll), Some(pitch), Some(head)) = (find(Channel::Roll), find(Channel::Pitch), YawRateHead::of(&outputs))
+    else {
         return Err(Error::key(
             &estimator.0.path,
             "data.targets",
-            "a cascade's estimator must output roll_deg, pitch_deg and a yaw rate (yaw_rate_slow_dps, yaw_rate_steady_dps or yaw_rate_target_dps)",
+            "a cascade's estimator must output roll_deg, pitch_deg and a yaw rate (yaw_rate_slow_dps, yaw_rate_steady_dps or yaw_rate_target_dps) or the kinematic head's yaw_rate_correction_dps",
         ));
     };
     let no = estimator_trace.output_count;
@@ -236,8 +236,10 @@ pub fn parity_vector(
     let mut controller_inputs = Vec::with_capacity(steps * controller_sources.len());
     for k in 0..steps {
         let y = &estimator_trace.outputs[k * no..(k + 1) * no];
-        let estimate = Estimate { attitude_deg: [y[roll], y[pitch], yaw.update(y[rate])] };
-        let input = assembly.assemble(&estimate, &log.imu(k), &log.references(k));
+        let imu = log.imu(k);
+        let rate = head.yaw_rate_dps(y, y[roll], y[pitch], imu.gyro_dps, &onboard.mounting);
+        let estimate = Estimate { attitude_deg: [y[roll], y[pitch], yaw.update(rate)] };
+        let input = assembly.assemble(&estimate, &imu, &log.references(k));
         controller_inputs.extend_from_slice(&input[..controller_sources.len()]);
     }
     let controller_trace = burn_trace(controller_config, controller_model, controller_inputs, steps);
