@@ -155,8 +155,8 @@ struct EstimatorOutputs {
     yaw_rate: YawRateHead,
 }
 
-/// An estimator network: IMU channels in; roll, pitch and a yaw rate (or the kinematic yaw
-/// head's correction: [`YawRateHead`]) out; yaw integrated.
+/// An estimator network: IMU channels in; roll, pitch and a yaw rate out (or the kinematic yaw
+/// head's correction, or nothing for the kinematic head alone: [`YawRateHead`]); yaw integrated.
 #[derive(Debug, Clone)]
 pub struct NetworkEstimator<R> {
     runtime: R,
@@ -168,19 +168,15 @@ pub struct NetworkEstimator<R> {
 }
 
 impl<R: NetworkRuntime> NetworkEstimator<R> {
-    /// Checks that the runtime's network reads only IMU channels and writes roll, pitch and
-    /// a yaw rate; integrates the yaw and filters the IMU at the onboard rate and mounting.
+    /// Checks that the runtime's network reads only IMU channels and writes roll and pitch;
+    /// integrates the yaw and filters the IMU at the onboard rate and mounting.
     pub fn new(runtime: R, onboard: &OnboardConfig) -> Result<Self, ArtifactError> {
         let network = runtime.network();
         let inputs = sources(network, true, onboard)?;
         let yaw_rate = YawRateHead::of(network.output_channels());
-        let outputs = match (network.output_index(Channel::Roll), network.output_index(Channel::Pitch), yaw_rate) {
-            (Some(roll), Some(pitch), Some(yaw_rate)) => EstimatorOutputs { roll, pitch, yaw_rate },
-            _ => {
-                return Err(ArtifactError::Wiring(
-                    "estimator outputs must include roll, pitch and a yaw rate or its correction",
-                ));
-            }
+        let outputs = match (network.output_index(Channel::Roll), network.output_index(Channel::Pitch)) {
+            (Some(roll), Some(pitch)) => EstimatorOutputs { roll, pitch, yaw_rate },
+            _ => return Err(ArtifactError::Wiring("estimator outputs must include roll and pitch")),
         };
         Ok(NetworkEstimator {
             runtime,
@@ -651,6 +647,26 @@ mod tests {
         let e = buffer.parse().unwrap().estimator().unwrap();
         let refused = NetworkEstimator::new(EventSnn::new(e, LifArrays::<4>::new()).unwrap(), &airpulse()).err();
         assert!(matches!(refused, Some(ArtifactError::Wiring(_))));
+    }
+
+    #[test]
+    fn an_estimator_of_roll_and_pitch_alone_integrates_the_kinematics() {
+        let mut spec = estimator_spec();
+        spec.output_channels.truncate(2);
+        spec.output_scale.truncate(2);
+        spec.readout_by_source.truncate(8);
+        let buffer = ArtifactBuf::new(&build(&airpulse(), &[spec]));
+        let onboard = airpulse();
+        let e = buffer.parse().unwrap().estimator().unwrap();
+        let mut estimator = NetworkEstimator::new(EventSnn::new(e, LifArrays::<4>::new()).unwrap(), &onboard).unwrap();
+        let mut yaw = YawIntegrator::new(0.0, onboard.sample_period_s());
+        for k in 0..50 {
+            let sample = clean(k);
+            let [roll, pitch, integrated] = estimator.estimate(&sample).attitude_deg;
+            let kinematic = crate::heading::heading_rate_at_dps(&onboard.mounting, sample.gyro_dps, roll, pitch);
+            assert_eq!(estimator.yaw_rate_dps(), kinematic, "step {k}");
+            assert_eq!(integrated, yaw.update(kinematic), "step {k}");
+        }
     }
 
     #[test]

@@ -23,20 +23,23 @@ pub enum YawRateHead {
     /// An output is the yaw rate ([`Channel::is_yaw_rate`]).
     Direct { rate: usize },
     /// The kinematic yaw head: the heading rate of the IMU's body rates at the estimator's own
-    /// roll and pitch ([`heading_rate_at_dps`]) plus an output's correction
-    /// ([`Channel::YawRateCorrection`]), clamped to ±[`MAX_YAW_RATE_CORRECTION_DPS`]. A skip
-    /// connection on the output: a gyro offset passes into the yaw as it does in Madgwick, and
-    /// the network can add at most the bound of its own.
-    Kinematic { correction: usize },
+    /// roll and pitch ([`heading_rate_at_dps`]) plus, where the network writes one, its
+    /// correction ([`Channel::YawRateCorrection`]) clamped to ±[`MAX_YAW_RATE_CORRECTION_DPS`].
+    /// A skip connection on the output: a gyro offset passes into the yaw as it does in
+    /// Madgwick, and the network can add at most the bound of its own (nothing, without a
+    /// correction output).
+    Kinematic { correction: Option<usize> },
 }
 
 impl YawRateHead {
-    /// The head of a network writing `outputs`, if one of them is a yaw rate or its correction.
-    pub fn of(outputs: &[Channel]) -> Option<YawRateHead> {
-        if let Some(correction) = outputs.iter().position(|c| *c == Channel::YawRateCorrection) {
-            return Some(YawRateHead::Kinematic { correction });
+    /// The head of a network writing `outputs`: a yaw rate read as it is, else the kinematic
+    /// head (with the correction output if there is one).
+    pub fn of(outputs: &[Channel]) -> YawRateHead {
+        let correction = outputs.iter().position(|c| *c == Channel::YawRateCorrection);
+        match outputs.iter().position(|c| c.is_yaw_rate()) {
+            Some(rate) if correction.is_none() => YawRateHead::Direct { rate },
+            _ => YawRateHead::Kinematic { correction },
         }
-        outputs.iter().position(|c| c.is_yaw_rate()).map(|rate| YawRateHead::Direct { rate })
     }
 
     /// The yaw rate, deg/s, of one step's network `outputs`, the roll and pitch estimated from
@@ -53,7 +56,8 @@ impl YawRateHead {
             YawRateHead::Direct { rate } => outputs[rate],
             YawRateHead::Kinematic { correction } => {
                 let bound = MAX_YAW_RATE_CORRECTION_DPS;
-                heading_rate_at_dps(mounting, gyro_dps, roll_deg, pitch_deg) + outputs[correction].clamp(-bound, bound)
+                let learned = correction.map_or(0.0, |c| outputs[c].clamp(-bound, bound));
+                heading_rate_at_dps(mounting, gyro_dps, roll_deg, pitch_deg) + learned
             }
         }
     }
@@ -100,8 +104,8 @@ mod tests {
     #[test]
     fn the_kinematic_head_adds_a_bounded_correction_to_the_euler_kinematics() {
         let outputs = [Channel::Roll, Channel::YawRateCorrection, Channel::Pitch];
-        let head = YawRateHead::of(&outputs).unwrap();
-        assert_eq!(head, YawRateHead::Kinematic { correction: 1 });
+        let head = YawRateHead::of(&outputs);
+        assert_eq!(head, YawRateHead::Kinematic { correction: Some(1) });
         // Level: the heading rate is the gyro's z; pitched −60° with no roll, a body rate
         // r reads as r / cos 60° = 2r.
         let m = Mounting::IDENTITY;
@@ -114,10 +118,19 @@ mod tests {
 
     #[test]
     fn a_yaw_rate_output_is_read_as_it_is() {
-        let head = YawRateHead::of(&[Channel::Roll, Channel::Pitch, Channel::YawRateSteady]).unwrap();
+        let head = YawRateHead::of(&[Channel::Roll, Channel::Pitch, Channel::YawRateSteady]);
         assert_eq!(head, YawRateHead::Direct { rate: 2 });
         assert_eq!(head.yaw_rate_dps(&[1.0, 2.0, 7.5], 1.0, 2.0, [0.0, 0.0, 99.0], &Mounting::IDENTITY), 7.5);
-        assert_eq!(YawRateHead::of(&[Channel::Roll, Channel::Pitch]), None);
+    }
+
+    #[test]
+    fn without_a_yaw_output_the_yaw_rate_is_the_kinematics_alone() {
+        let head = YawRateHead::of(&[Channel::Roll, Channel::Pitch]);
+        assert_eq!(head, YawRateHead::Kinematic { correction: None });
+        assert_eq!(head.yaw_rate_dps(&[0.0, 0.0], 0.0, 0.0, [0.0, 0.0, 20.0], &Mounting::IDENTITY), 20.0);
+        // A correction is preferred to a yaw rate written beside it.
+        let both = [Channel::YawRateSlow, Channel::Roll, Channel::YawRateCorrection, Channel::Pitch];
+        assert_eq!(YawRateHead::of(&both), YawRateHead::Kinematic { correction: Some(2) });
     }
 
     #[test]

@@ -221,14 +221,14 @@ pub fn parity_vector(
     // The cascade's controller inputs, from the estimator's outputs.
     let outputs = channels(estimator.0, &estimator.0.config.data.targets, "targets")?;
     let find = |wanted: Channel| outputs.iter().position(|c| *c == wanted);
-    let (Some(roll), Some(pitch), Some(head)) = (find(Channel::Roll), find(Channel::Pitch), YawRateHead::of(&outputs))
-    else {
+    let (Some(roll), Some(pitch)) = (find(Channel::Roll), find(Channel::Pitch)) else {
         return Err(Error::key(
             &estimator.0.path,
             "data.targets",
-            "a cascade's estimator must output roll_deg, pitch_deg and a yaw rate (yaw_rate_slow_dps, yaw_rate_steady_dps or yaw_rate_target_dps) or the kinematic head's yaw_rate_correction_dps",
+            "a cascade's estimator must output roll_deg and pitch_deg",
         ));
     };
+    let head = YawRateHead::of(&outputs);
     let no = estimator_trace.output_count;
     let controller_sources = input_sources(controller_config, false)?;
     let mut assembly = InputAssembly::new(&controller_sources, onboard);

@@ -98,7 +98,7 @@ fn kinematic_floors(name: &str, labels: &FlightLog, stack: &StackConfig) -> (f64
     let onboard = stack.onboard();
     let (roll, pitch) = (labels.get(Column::Roll).unwrap(), labels.get(Column::Pitch).unwrap());
     let correction = yaw_rate_correction(labels, &onboard).unwrap();
-    let head = YawRateHead::of(&[snn_infer::channel::Channel::YawRateCorrection]).unwrap();
+    let head = YawRateHead::of(&[snn_infer::channel::Channel::YawRateCorrection]);
     let rate = |with: bool| -> Vec<f32> {
         (0..labels.len())
             .map(|k| {
