@@ -219,7 +219,7 @@ impl FlightLog {
                     path,
                     1,
                     Some(name),
-                    "unknown column: expected canonical flight-log columns (see README, `Flight-log format`)",
+                    "unknown column: expected canonical flight-log columns (docs/formats/flight-log.md)",
                 ));
             };
             if header_columns.contains(&Some(column)) {
@@ -361,10 +361,14 @@ mod tests {
     }
 
     #[test]
-    fn readme_documents_every_column() {
-        let readme = include_str!("../../../README.md");
+    fn the_guide_documents_every_column() {
+        let page = include_str!("../../../docs/formats/flight-log.md");
         for column in Column::ALL {
-            assert!(readme.contains(&format!("`{}`", column.name())), "README lacks `{}`", column.name());
+            assert!(
+                page.contains(&format!("`{}`", column.name())),
+                "docs/formats/flight-log.md lacks `{}`",
+                column.name()
+            );
         }
     }
 

@@ -280,7 +280,7 @@ impl DataConfig {
                             config_path,
                             format!("data.{key}[{i}]"),
                             format!(
-                                "unknown channel {name:?}: expected a flight-log column (README) or \"yaw_error_deg\""
+                                "unknown channel {name:?}: expected a flight-log column (docs/formats/flight-log.md) or a derived channel (yaw_error_deg, yaw_rate_slow_dps, yaw_rate_steady_dps, yaw_rate_correction_dps, heading_rate_imu_dps)"
                             ),
                         )
                     })

@@ -118,6 +118,24 @@ enum Command {
         #[arg(long, value_delimiter = ',', value_name = "N,N,…")]
         seeds: Vec<u64>,
     },
+    /// Write the README's headline table and the results page (docs/results.md) from a
+    /// pipeline report's figures, between their `<!-- headline:… -->` / `<!-- results:… -->`
+    /// marks; `--check` writes nothing and fails where either differs.
+    Results {
+        /// A report's figures (`<run>/report/figures.csv`).
+        #[arg(long, default_value = "runs/pipeline-quick/report/figures.csv")]
+        figures: PathBuf,
+        /// How the generated notes name the run.
+        #[arg(long, default_value = "the quick start (configs/pipeline-quick.toml, seed 1)")]
+        run: String,
+        #[arg(long, default_value = "README.md")]
+        readme: PathBuf,
+        #[arg(long, default_value = "docs/results.md")]
+        page: PathBuf,
+        /// Compare only: fail where a document differs from what the figures give.
+        #[arg(long)]
+        check: bool,
+    },
     /// How far an exported cascade's outputs move, free-running over a flight, under ±0.5 LSB
     /// IMU noise and under 2^-11 rounding of its scaled inputs, and the share of spike
     /// decisions kept.
@@ -234,6 +252,7 @@ fn main() -> ExitCode {
             }
         }
         Some(Command::Sensitivity { artifact, flight }) => sensitivity(&artifact, flight),
+        Some(Command::Results { figures, run, readme, page, check }) => results(&figures, &run, &readme, &page, check),
         Some(Command::ImportNir { nir, config, dt }) => import_nir(&nir, &config, dt),
         Some(Command::Export { estimator, controller, checkpoint, flight, stack, out, quantize, prune, nir }) => {
             let prune = prune.map(|share| PruneAt {
@@ -391,6 +410,30 @@ fn evaluate(config: &Path, checkpoint: &str, split: &str, logs: &[PathBuf]) -> s
         }
     }
     Ok(())
+}
+
+fn results(figures: &Path, run: &str, readme: &Path, page: &Path, check: bool) -> snn_train::error::Result<()> {
+    use snn_train::lab::results::Outcome;
+    let outcomes = snn_train::lab::results::update(figures, run, readme, page, check)?;
+    let mut stale = Vec::new();
+    for (path, outcome) in [readme, page].into_iter().zip(outcomes) {
+        match outcome {
+            Outcome::Unchanged => println!("{}: up to date with {}", path.display(), figures.display()),
+            Outcome::Written => println!("{}: written from {}", path.display(), figures.display()),
+            Outcome::Differs { line } => stale.push(format!("{}: line {line}", path.display())),
+        }
+    }
+    if stale.is_empty() {
+        return Ok(());
+    }
+    Err(snn_train::error::Error::file(
+        figures,
+        format!(
+            "the generated figures differ from {} (run `snn-train results --figures {}` and commit)",
+            stale.join(", "),
+            figures.display()
+        ),
+    ))
 }
 
 fn sensitivity(artifact: &Path, flight: Option<PathBuf>) -> snn_train::error::Result<()> {

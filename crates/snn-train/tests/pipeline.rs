@@ -305,6 +305,31 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         assert!(width >= 800 && height >= 300, "{plot}: {width}×{height}");
     }
 
+    // The README's headline and the results page from the report's figures, as CI checks the
+    // quick start's: written once, then up to date (copies of the repository's documents).
+    if real.is_some() {
+        let (readme, page) = (dir.join("README.md"), dir.join("results.md"));
+        std::fs::copy(repo().join("README.md"), &readme).unwrap();
+        std::fs::copy(repo().join("docs/results.md"), &page).unwrap();
+        let results = |check: bool| {
+            let mut command = Command::new(env!("CARGO_BIN_EXE_snn-train"));
+            command.args(["results", "--figures"]).arg(run.join("report/figures.csv"));
+            command.arg("--readme").arg(&readme).arg("--page").arg(&page);
+            if check {
+                command.arg("--check");
+            }
+            command.output().unwrap()
+        };
+        let stale = results(true);
+        assert!(!stale.status.success(), "the committed headline is not the tiny run's");
+        assert!(String::from_utf8_lossy(&stale.stderr).contains("README.md: line"), "{stale:?}");
+        let written = results(false);
+        assert!(written.status.success(), "{}", String::from_utf8_lossy(&written.stderr));
+        assert!(results(true).status.success());
+        let headline = std::fs::read_to_string(&readme).unwrap();
+        assert!(headline.contains("| pitch-step tracking, closed loop (°) |"), "{headline}");
+    }
+
     // An exported cascade scored on a canonical log through snn-infer, as `evaluate --artifact`
     // runs it: estimation against the log's Madgwick, the pitch offset the controller drives,
     // not the yaw offset it does not.

@@ -16,5 +16,6 @@ pub mod onboard;
 pub mod pipeline;
 pub mod plot;
 pub mod report;
+pub mod results;
 pub mod seeds;
 pub mod stage;

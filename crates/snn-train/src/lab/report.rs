@@ -296,6 +296,48 @@ fn tracking_markdown(title: &str, run: &ClosedLoopRun) -> String {
     text
 }
 
+/// Titles of the figures of the tables the report writes without a [`Table`]: the closed loop
+/// against the baseline, the hover and the frequency sweep.
+pub const AGAINST_BASELINE: &str = "Closed loop against the baseline (RMSE (°))";
+pub const HOVER: &str = "Yaw drift over a hover (°)";
+pub const FREQUENCY_SWEEP: &str = "Flapping-frequency generalisation: pitch tracking (RMSE (°))";
+
+/// The figures of the closed loop against the baseline (per run: each flyer's tracking and,
+/// with a yaw reference, its true-heading tracking), the hover drift and the frequency sweep,
+/// as [`crate::lab::seeds::figures`] gives the tables'.
+fn flown_figures(report: &Report) -> Vec<crate::lab::seeds::Figure> {
+    let figure = |table: &str, instance: &str, signal: &str, column: &str, value: f64| crate::lab::seeds::Figure {
+        table: table.to_owned(),
+        instance: instance.to_owned(),
+        signal: signal.to_owned(),
+        column: column.to_owned(),
+        value,
+    };
+    let mut rows = Vec::new();
+    let runs = [("Pitch steps", Some(&report.closed_loop.pitch)), ("Yaw steps", report.closed_loop.yaw.as_ref())];
+    for (instance, run) in runs.into_iter().filter_map(|(i, r)| r.map(|r| (i, r))) {
+        for r in &run.results {
+            let cells = [("Tracking", r.tracking), ("True-heading tracking", r.heading_tracking)];
+            for (signal, stat) in cells.into_iter().filter_map(|(s, v)| v.map(|v| (s, v))) {
+                rows.push(figure(AGAINST_BASELINE, instance, signal, &r.flyer, stat.mean));
+            }
+        }
+    }
+    for h in &report.hover {
+        rows.push(figure(HOVER, "hover", "Yaw estimate drift", &h.flyer, f64::from(h.estimate_drift_deg)));
+        rows.push(figure(HOVER, "hover", "True heading change", &h.flyer, f64::from(h.heading_change_deg)));
+    }
+    for point in &report.sweep {
+        for r in &point.results {
+            if let Some(t) = r.tracking {
+                let instance = format!("{:.2} Hz", point.frequency_hz);
+                rows.push(figure(FREQUENCY_SWEEP, &instance, "Pitch tracking", &r.flyer, t.mean));
+            }
+        }
+    }
+    rows
+}
+
 /// The whole report as Markdown; `plots` lists the plot files drawn beside it.
 pub fn markdown(report: &Report, stages: &[StageRecord], plots: &[&str]) -> String {
     let mut text = String::from("# Pipeline report\n\n");
@@ -523,7 +565,8 @@ pub fn write(
     let text = markdown(report, stages, &drawn);
     let tables: Vec<&Table> =
         std::iter::once(&report.offline).chain(&report.real).chain([&report.closed_loop.table]).collect();
-    let figures = crate::lab::seeds::figures(&tables, &report.sensitivity);
+    let mut figures = crate::lab::seeds::figures(&tables, &report.sensitivity);
+    figures.extend(flown_figures(report));
     crate::lab::seeds::write_figures(&dir.join(crate::lab::seeds::FIGURES), &figures)?;
     let path = dir.join("report.md");
     write_atomically(&path, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(&path, e)))
