@@ -492,7 +492,7 @@ macro_rules! spiking_runtime {
                 &self.storage
             }
 
-            /// Sets the state after a step, as [`LifStorage::state`] and `spiked` report it:
+            /// Sets the state after a step, as [`LifStorage::state`](crate::runtime::LifStorage::state) and `spiked` report it:
             /// every hidden neuron's current and voltage, and per layer the neurons that
             /// spiked (ascending). Host tools step a runtime from another's state with it;
             /// a length or index that does not fit leaves the rest of the state as it was.

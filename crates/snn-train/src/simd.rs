@@ -7,11 +7,11 @@
 //! rounded (IEEE 754), so the AVX2 and AVX-512 instructions and the baseline's `fmaf`
 //! (glibc's, in software on a CPU without FMA: correct, but far slower) agree bit for bit.
 //! The rest of the kernels never use FMA (Rust does not contract `a * b + c`), so their
-//! clones ([`clones!`]) agree across instruction sets too.
+//! clones (the `clones!` macro) agree across instruction sets too.
 //!
 //! It is the default: it costs 5–7% of an estimator training step against `matrixmultiply`
 //! in the same build by median step (up to 15% by fastest step, on this shared, noisy
-//! machine; README, "Training speed"), taken as within the project's 10% budget for
+//! machine; docs/results.md, "Training speed"), taken as within the project's 10% budget for
 //! CPU-independent bits.
 //! `SNN_TRAIN_DETERMINISTIC=0` picks `matrixmultiply`, whose bits depend on the CPU
 //! ([`Products`]).
