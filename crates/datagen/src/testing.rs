@@ -1,4 +1,6 @@
-//! For the workspace's tests: where the robot's reference logs are, and a skip that shows.
+//! For the workspace's tests: where the robot's reference logs are, a skip that shows, and
+//! the commands the README and the guide show ([`documented_commands`]), so that each CLI's
+//! tests parse every one of its own and a renamed flag breaks a test, not a user.
 //!
 //! `cargo test` runs each crate's integration tests in that crate's folder, so a relative
 //! `AIRPULSE_DIR` would resolve against `crates/<name>/`, not where the user typed it: the
@@ -53,9 +55,121 @@ pub fn skipped(test: &str, why: &str) {
     let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {why}");
 }
 
+/// A command line the documentation shows for a program.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DocumentedCommand {
+    /// The document and the (first) line of the command, for messages.
+    pub place: String,
+    /// The program's arguments (without the program).
+    pub args: Vec<String>,
+}
+
+/// Every `program` command in the ```` ```sh ```` blocks of the README and the guide under
+/// `docs/` of the workspace at `workspace` — the dated experiment records excepted, which keep
+/// the commands of their day. A command is a line (continued by a trailing `\`) run as
+/// `program …`, through a folder (`target/release/program …`) or as
+/// `cargo run --release -p program -- …`; its arguments end at a pipe, a redirection or `&&`.
+pub fn documented_commands(workspace: &Path, program: &str) -> Vec<DocumentedCommand> {
+    let mut documents = vec![workspace.join("README.md")];
+    let mut folders = vec![workspace.join("docs")];
+    while let Some(folder) = folders.pop() {
+        let Ok(entries) = std::fs::read_dir(&folder) else { continue };
+        let mut entries: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        entries.sort();
+        for path in entries {
+            if path.is_dir() && path.file_name().is_some_and(|n| n != "experiments") {
+                folders.push(path);
+            } else if path.extension().is_some_and(|e| e == "md") {
+                documents.push(path);
+            }
+        }
+    }
+    let mut commands = Vec::new();
+    for path in documents {
+        let Ok(text) = std::fs::read_to_string(&path) else { continue };
+        let name = path.strip_prefix(workspace).unwrap_or(&path).display().to_string();
+        commands.extend(
+            commands_in(&text, program)
+                .into_iter()
+                .map(|(line, args)| DocumentedCommand { place: format!("{name}:{line}"), args }),
+        );
+    }
+    commands
+}
+
+/// The `program` commands of one Markdown text, with their 1-based line numbers.
+fn commands_in(text: &str, program: &str) -> Vec<(usize, Vec<String>)> {
+    let (mut commands, mut in_sh) = (Vec::new(), false);
+    let mut pending: Option<(usize, String)> = None;
+    for (index, line) in text.lines().enumerate() {
+        let trimmed = line.trim();
+        if trimmed.starts_with("```") {
+            in_sh = !in_sh && trimmed == "```sh";
+            continue;
+        }
+        if !in_sh || (pending.is_none() && trimmed.starts_with('#')) {
+            continue;
+        }
+        let (first, mut joined) = pending.take().unwrap_or((index + 1, String::new()));
+        joined.push_str(trimmed.trim_end_matches('\\'));
+        joined.push(' ');
+        if trimmed.ends_with('\\') {
+            pending = Some((first, joined));
+            continue;
+        }
+        if let Some(args) = shlex::split(&joined).and_then(|words| arguments(&words, program)) {
+            commands.push((first, args));
+        }
+    }
+    commands
+}
+
+/// The arguments of `program` in a split command line, if it runs `program`.
+fn arguments(words: &[String], program: &str) -> Option<Vec<String>> {
+    let start = if words.len() > 5 && words[..2] == ["cargo", "run"] {
+        let package = words.iter().position(|w| w == "-p")? + 1;
+        let separator = words.iter().position(|w| w == "--")?;
+        (words.get(package)? == program && separator > package).then_some(separator + 1)?
+    } else {
+        let first = words.first()?;
+        (first == program || first.ends_with(&format!("/{program}"))).then_some(1)?
+    };
+    let end = words[start..]
+        .iter()
+        .position(|w| matches!(w.as_str(), "|" | "&&" | ";" | ">" | ">>" | "2>" | "2>&1"))
+        .map_or(words.len(), |i| start + i);
+    Some(words[start..end].to_vec())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn commands_come_from_sh_blocks_in_every_form_and_stop_at_the_shell() {
+        let text = "intro `datagen import x`\n\
+                    ```sh\n\
+                    # datagen generate --config commented\n\
+                    cargo run --release -p datagen -- generate --config configs/datagen.toml\n\
+                    datagen replay \\\n  --log 'a b.csv' --out x.csv | head\n\
+                    target/release/datagen real --folder ../shared && echo done\n\
+                    cargo run --release -p snn-train -- pipeline\n\
+                    ```\n\
+                    ```\n\
+                    datagen usage SYNOPSIS\n\
+                    ```\n";
+        let commands = commands_in(text, "datagen");
+        let args = |words: &[&str]| words.iter().map(|w| (*w).to_owned()).collect::<Vec<_>>();
+        assert_eq!(
+            commands,
+            vec![
+                (4, args(&["generate", "--config", "configs/datagen.toml"])),
+                (5, args(&["replay", "--log", "a b.csv", "--out", "x.csv"])),
+                (7, args(&["real", "--folder", "../shared"])),
+            ]
+        );
+        assert_eq!(commands_in(text, "snn-train"), vec![(8, args(&["pipeline"]))]);
+    }
 
     #[test]
     fn relative_values_resolve_against_the_workspace_and_the_default_is_beside_it() {
