@@ -554,7 +554,15 @@ fn run_training(config: &Path, resume: bool, overrides: &[String]) -> snn_train:
         let progress = Bar { bar: training_bar(), targets: resolved.config.data.targets.clone() };
         let summary = train(&resolved, resume, &progress)?;
         progress.bar.finish_and_clear();
-        println!("{}: best epoch {} → {}", resolved.config.name, summary.best_epoch, summary.run_dir.display());
+        let curves = summary.run_dir.join("curves.png");
+        snn_train::lab::report::training_curves(&summary.run_dir.join("metrics.csv"), &curves)?;
+        println!(
+            "{}: best epoch {} → {} (curves: {})",
+            resolved.config.name,
+            summary.best_epoch,
+            summary.run_dir.display(),
+            curves.display()
+        );
         Ok(())
     })
 }

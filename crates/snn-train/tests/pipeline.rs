@@ -304,6 +304,16 @@ fn tiny_pipeline_end_to_end_then_skips_and_redoes_what_changed() {
         let (width, height) = png_size(&run.join(format!("report/{plot}.png")));
         assert!(width >= 800 && height >= 300, "{plot}: {width}×{height}");
     }
+    // Each trained network's curves, linked from the report: loss, a panel per target, and
+    // for a spiking network its spike rates.
+    let curves: Vec<&str> = report.match_indices("(training-").map(|(at, _)| &report[at + 1..]).collect();
+    assert!(curves.len() >= 4, "{report}");
+    for link in curves {
+        let file = &link[..link.find(')').unwrap()];
+        let (width, height) = png_size(&run.join("report").join(file));
+        let panels = if file.contains("ann-") { 2 } else { 3 };
+        assert!(width == 1000 && height >= panels * 300, "{file}: {width}×{height}");
+    }
 
     // The README's headline and the results page from the report's figures, as CI checks the
     // quick start's: written once, then up to date (copies of the repository's documents).

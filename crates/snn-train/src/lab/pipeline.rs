@@ -1113,8 +1113,9 @@ fn evaluate(
     let training = trained
         .iter()
         .map(|t| {
-            let best = crate::lab::report::best_epoch(&t.resolved.run_dir.join("metrics.csv"))?;
-            Ok(TrainingResult { network: t.resolved.config.name.clone(), best })
+            let metrics = t.resolved.run_dir.join("metrics.csv");
+            let best = crate::lab::report::best_epoch(&metrics)?;
+            Ok(TrainingResult { network: t.resolved.config.name.clone(), best, metrics })
         })
         .collect::<Result<Vec<_>>>()?;
     let all_logs = RETRAINED.iter().flat_map(|(_, cascades)| cascades.iter().map(|c| c.all_logs));

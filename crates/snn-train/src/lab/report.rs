@@ -26,6 +26,8 @@ use crate::lab::stage::StageRecord;
 pub struct TrainingResult {
     pub network: String,
     pub best: BestEpoch,
+    /// The run's `metrics.csv` (its curves are drawn from it).
+    pub metrics: PathBuf,
 }
 
 /// A held-out flight with cascades' outputs on it (for the plots).
@@ -162,27 +164,43 @@ pub struct BestEpoch {
     pub spike_rates: Vec<f64>,
 }
 
-/// The best epoch of a run's `metrics.csv`.
-pub fn best_epoch(metrics: &Path) -> Result<BestEpoch> {
+/// A run's `metrics.csv`: its header and a row of numbers per epoch (each as long as the
+/// header), with the columns `epoch` and `val_loss` at least.
+fn read_metrics(metrics: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
     let text = std::fs::read_to_string(metrics).map_err(|e| Error::io(metrics, e))?;
     let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let column = |name: &str| header.iter().position(|h| *h == name);
+    let header: Vec<String> = lines.next().unwrap_or_default().split(',').map(str::to_owned).collect();
+    if !["epoch", "val_loss"].iter().all(|c| header.iter().any(|h| h == c)) {
+        return Err(Error::file(metrics, "expected the columns epoch and val_loss"));
+    }
+    let rows = lines
+        .enumerate()
+        .map(|(i, line)| {
+            let values: Vec<f64> = line
+                .split(',')
+                .map(|v| v.parse::<f64>())
+                .collect::<std::result::Result<_, _>>()
+                .map_err(|_| Error::line(metrics, i as u64 + 2, None, "expected numbers"))?;
+            if values.len() != header.len() {
+                return Err(Error::line(metrics, i as u64 + 2, None, format!("expected {} values", header.len())));
+            }
+            Ok(values)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok((header, rows))
+}
+
+/// The best epoch of a run's `metrics.csv`.
+pub fn best_epoch(metrics: &Path) -> Result<BestEpoch> {
+    let (header, rows) = read_metrics(metrics)?;
+    let column = |name: &str| header.iter().position(|h| h == name);
     let (Some(epoch_column), Some(loss_column)) = (column("epoch"), column("val_loss")) else {
         return Err(Error::file(metrics, "expected the columns epoch and val_loss"));
     };
     // The best of the last phase: a fine-tune's loss has terms the first phase's has not.
     let phase_column = column("phase");
     let mut best: Option<(f64, Vec<f64>)> = None;
-    for (i, line) in lines.enumerate() {
-        let values: Vec<f64> = line
-            .split(',')
-            .map(|v| v.parse::<f64>())
-            .collect::<std::result::Result<_, _>>()
-            .map_err(|_| Error::line(metrics, i as u64 + 2, None, "expected numbers"))?;
-        if values.len() != header.len() {
-            return Err(Error::line(metrics, i as u64 + 2, None, format!("expected {} values", header.len())));
-        }
+    for values in rows {
         let phase = |values: &[f64]| phase_column.map_or(1.0, |c| values[c]);
         let later_phase = best.as_ref().is_some_and(|(_, b)| phase(&values) > phase(b));
         if later_phase
@@ -200,6 +218,51 @@ pub fn best_epoch(metrics: &Path) -> Result<BestEpoch> {
     let spike_rates =
         header.iter().zip(&values).filter(|(h, _)| h.starts_with("val_spike_rate_layer")).map(|(_, v)| *v).collect();
     Ok(BestEpoch { epoch: values[epoch_column] as usize, validation_rmse, spike_rates })
+}
+
+/// A run's training curves as a PNG at `out`, from its `metrics.csv`: the training and
+/// validation loss, the validation RMSE of each target (over all validation data), and the
+/// spike rate of each hidden layer, by epoch (a fine-tune's epochs after the first phase's).
+pub fn training_curves(metrics: &Path, out: &Path) -> Result<()> {
+    let (header, rows) = read_metrics(metrics)?;
+    let points = |column: usize, scale: f64| -> Vec<(f32, f32)> {
+        rows.iter().enumerate().map(|(i, r)| ((i + 1) as f32, (scale * r[column]) as f32)).collect()
+    };
+    let find = |name: &str| header.iter().position(|h| h == name);
+    let losses = [("training loss", "train_loss"), ("validation loss", "val_loss")]
+        .iter()
+        .filter_map(|(label, name)| find(name).map(|c| series(label, points(c, 1.0), *name == "train_loss")))
+        .collect();
+    let mut panels = vec![Panel { title: "Loss".into(), y_label: "loss".into(), series: losses }];
+    for (c, name) in header.iter().enumerate() {
+        if let Some(target) = name.strip_prefix("val_rmse_").filter(|t| !t.contains('@')) {
+            let unit = if target.ends_with("_dps") {
+                "°/s"
+            } else if target.ends_with("_us") {
+                "µs"
+            } else {
+                "°"
+            };
+            let title = format!("Validation RMSE, {target}");
+            panels.push(Panel { title, y_label: unit.into(), series: vec![series(target, points(c, 1.0), false)] });
+        }
+    }
+    let spikes: Vec<Series> = header
+        .iter()
+        .enumerate()
+        .filter_map(|(c, name)| {
+            let layer = name.strip_prefix("val_spike_rate_layer")?;
+            Some(series(&format!("hidden layer {layer}"), points(c, 100.0), false))
+        })
+        .collect();
+    if !spikes.is_empty() {
+        panels.push(Panel {
+            title: "Validation spike rate".into(),
+            y_label: "% of neuron-steps".into(),
+            series: spikes,
+        });
+    }
+    plot::lines(out, "epoch", &panels)
 }
 
 /// The spike-rate trade-off of training runs (e.g. one network at several `[sparsity]`
@@ -355,6 +418,10 @@ pub fn markdown(report: &Report, stages: &[StageRecord], plots: &[&str]) -> Stri
         let values: Vec<String> = t.best.validation_rmse.iter().map(|(t, v)| format!("{t} {v:.3}")).collect();
         let _ = writeln!(text, "| {} | {} | {} |", t.network, t.best.epoch, values.join(", "));
     }
+    let curves: Vec<String> =
+        report.training.iter().map(|t| format!("[{}]({})", t.network, curves_file(&t.network))).collect();
+    let _ =
+        writeln!(text, "\nTraining curves (loss, validation RMSE and spike rates by epoch): {}.", curves.join(" · "));
     text.push_str("\n## Export parity\n\nEvery runtime replays the parity vector the trained model wrote (tolerance 1e-4, scaled units).\n");
     for (name, parity) in &report.parity {
         let _ = write!(text, "\n**{name}**: {parity}");
@@ -428,6 +495,11 @@ pub fn markdown(report: &Report, stages: &[StageRecord], plots: &[&str]) -> Stri
     text
 }
 
+/// The report's file of a network's training curves.
+fn curves_file(network: &str) -> String {
+    format!("training-{network}.png")
+}
+
 const PLOTS: [(&str, &str); 6] = [
     ("estimates.png", "estimators against Madgwick on a held-out flight"),
     ("offsets.png", "learned pitch offsets against the PID labels on that flight"),
@@ -454,6 +526,9 @@ pub fn write(
     stack: &snn_infer::stack::StackConfig,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    for t in &report.training {
+        training_curves(&t.metrics, &dir.join(curves_file(&t.network)))?;
+    }
     if let Some(example) = &report.example {
         let (name, log, outputs) = (&example.flight, &example.log, &example.outputs);
         let labels = |c: Column| log.get(c).map(|v| v.to_vec()).unwrap_or_default();
@@ -570,4 +645,37 @@ pub fn write(
     crate::lab::seeds::write_figures(&dir.join(crate::lab::seeds::FIGURES), &figures)?;
     let path = dir.join("report.md");
     write_atomically(&path, |w| w.write_all(text.as_bytes()).map_err(|e| Error::io(&path, e)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn training_curves_draw_a_panel_per_figure_and_refuse_a_bad_row() {
+        let dir = std::env::temp_dir().join(format!("snn-train-curves-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let metrics = dir.join("metrics.csv");
+        std::fs::write(
+            &metrics,
+            "epoch,phase,train_loss,val_loss,val_rmse_roll_deg,val_rmse_pitch_deg@real,val_spike_rate_layer0,wall_s\n\
+             1,1,0.5,0.6,4.0,5.0,0.2,1.0\n2,1,0.4,0.5,3.5,4.5,0.15,1.0\n1,2,0.45,0.4,3.0,4.0,0.1,1.0\n",
+        )
+        .unwrap();
+        let out = dir.join("curves.png");
+        training_curves(&metrics, &out).unwrap();
+        // Loss, the roll RMSE (the per-dataset pitch is not drawn), the spike rate: three
+        // panels of 300 px.
+        let bytes = std::fs::read(&out).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        let word = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+        assert_eq!((word(16), word(20)), (1000, 900));
+        // The best epoch is the last phase's best.
+        assert_eq!(best_epoch(&metrics).unwrap().epoch, 1);
+        std::fs::write(&metrics, "epoch,val_loss\n1,0.5\n2,oops\n").unwrap();
+        let error = training_curves(&metrics, &out).unwrap_err().to_string();
+        assert!(error.contains("metrics.csv:3") && error.contains("expected numbers"), "{error}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
