@@ -18,7 +18,7 @@ fn main() {
     println!("cargo:rerun-if-changed={}", path.display());
     let bytes = std::fs::read(&path).unwrap_or_else(|e| {
         panic!(
-            "{}: {e}; export a spiking cascade first (`snn-train export`, README \"Onboard\") or set SNN_ARTIFACT",
+            "{}: {e}; export a spiking cascade first (`snn-train export`, docs/deploy.md) or set SNN_ARTIFACT",
             path.display()
         )
     });

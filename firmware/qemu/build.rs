@@ -29,7 +29,7 @@ fn embed(name: &str, kind: NeuronKind, variable: &str, default: &str, required: 
     let Ok(bytes) = std::fs::read(&path) else {
         assert!(
             !required,
-            "{}: not found; export a cascade there first (README, \"On emulated microcontroller cores\") or set {variable}",
+            "{}: not found; export a cascade there first (docs/deploy.md) or set {variable}",
             path.display()
         );
         writeln!(sizes, "pub const {upper}_PRESENT: bool = false;").unwrap();

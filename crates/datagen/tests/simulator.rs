@@ -245,7 +245,7 @@ fn the_harness_flies_the_onboard_cascade_step_for_step() {
 
 #[test]
 fn simulated_imu_is_spiky_and_its_wingbeat_sits_on_the_fundamental() {
-    // The default simulator has the calibration table's impulses (README, *The simulator*);
+    // The default simulator has the calibration table's impulses (docs/design/simulator.md);
     // the same without them is the smooth one.
     let config = DatasetConfig::load(&common::config("datagen-quick.toml")).unwrap();
     assert_eq!(config.dataset.imu.impulse_probability, 0.01, "impulses are on by default");

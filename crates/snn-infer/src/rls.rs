@@ -5,7 +5,7 @@
 //! where the regressor `x` is either just `[1]` (an exponentially weighted mean) or
 //! `[1, sin φ, cos φ, sin 2φ, cos 2φ, …]` of the wingbeat phase φ, and reports `θ₀`, the
 //! mean. On the AirPulse logs the one-harmonic form with forgetting 0.97 reproduces the
-//! onboard `LRS_*` columns; the constant form is several times worse (see the README).
+//! onboard `LRS_*` columns; the constant form is several times worse (docs/results.md, the replay).
 
 /// Which regressor the filter fits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

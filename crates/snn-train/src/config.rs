@@ -98,7 +98,7 @@ pub struct TrainConfig {
 /// `[fine_tune]`: after `epochs`, training goes on from the best epoch's weights (with a fresh
 /// optimiser) for `epochs` more at `learning_rate`, its loss the config's plus `[fine_tune.integral]`;
 /// the best epoch of this phase, by that loss, is the run's best. The integral term trained
-/// from the start slows everything else down (measured, README); added to a trained network
+/// from the start slows everything else down (measured: docs/experiments/2026-12-24-estimator-training.md); added to a trained network
 /// it removes drift at no cost to the other outputs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

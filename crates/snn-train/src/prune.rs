@@ -10,7 +10,7 @@
 //! training data as it was. Stroobants et al. mask neurons whose normalised readout
 //! contribution is at most 0.001; with this normalisation (a layer's shares sum to 1) that
 //! costs the quick start's estimator a quarter of its pitch accuracy, and
-//! [`DEFAULT_CONTRIBUTION_THRESHOLD`] = 10⁻⁴ nothing measurable (README).
+//! [`DEFAULT_CONTRIBUTION_THRESHOLD`] = 10⁻⁴ nothing measurable (docs/experiments/2026-12-24-export-and-onboard.md).
 //!
 //! The pruned network is an ordinary [`Network`]: the exporter checks its artifact against
 //! it exactly, and reports how far its outputs are from the unpruned network's.
