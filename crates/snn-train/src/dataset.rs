@@ -639,7 +639,8 @@ mod tests {
             log.set(g, gyro.iter().map(|v| v[axis]).collect());
             log.set(a, vec![acc[axis]; n]);
         }
-        for (offset, expected) in [(3.0_f32, 3.0_f32), (-4.5, -4.5), (25.0, MAX_YAW_RATE_CORRECTION_DPS)] {
+        let beyond = 2.0 * MAX_YAW_RATE_CORRECTION_DPS;
+        for (offset, expected) in [(3.0_f32, 3.0_f32), (-4.5, -4.5), (beyond, MAX_YAW_RATE_CORRECTION_DPS)] {
             log.set(Column::YawRateTarget, (0..n).map(|k| turn(k) + offset + 8.0 * (2.0 * phase(k)).cos()).collect());
             let correction = Channel::from_name("yaw_rate_correction_dps").unwrap().values(&log, &onboard).unwrap();
             for (k, c) in correction.iter().enumerate() {
