@@ -468,8 +468,6 @@ fn print_replay(log: &Path, report: &ReplayReport) {
 
 #[cfg(test)]
 mod tests {
-    use clap::Parser;
-
     /// Fewer commands than the guide holds (a page per subcommand) means the extraction broke.
     const MIN_DOCUMENTED: usize = 10;
 
@@ -478,17 +476,8 @@ mod tests {
     #[test]
     fn every_documented_command_parses() {
         let workspace = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-        let commands = datagen::testing::documented_commands(&workspace, "datagen");
-        assert!(commands.len() >= MIN_DOCUMENTED, "only {} documented commands found", commands.len());
-        let refused: Vec<String> = commands
-            .iter()
-            .filter_map(|c| {
-                let line = std::iter::once("datagen".to_owned()).chain(c.args.iter().cloned());
-                super::Cli::try_parse_from(line)
-                    .err()
-                    .map(|e| format!("{}: datagen {}: {}", c.place, c.args.join(" "), e.kind()))
-            })
-            .collect();
+        let (found, refused) = datagen::testing::refused_commands::<super::Cli>(&workspace, "datagen");
+        assert!(found >= MIN_DOCUMENTED, "only {found} documented commands found");
         assert!(refused.is_empty(), "documented commands that do not parse:\n{}", refused.join("\n"));
     }
 }

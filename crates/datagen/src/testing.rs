@@ -97,6 +97,20 @@ pub fn documented_commands(workspace: &Path, program: &str) -> Vec<DocumentedCom
     commands
 }
 
+/// Of the `program` commands the documentation shows ([`documented_commands`]), how many there
+/// are, and each that the program's parser `P` refuses, as `page:line: program args: why`.
+pub fn refused_commands<P: clap::Parser>(workspace: &Path, program: &str) -> (usize, Vec<String>) {
+    let commands = documented_commands(workspace, program);
+    let refused = commands
+        .iter()
+        .filter_map(|c| {
+            let line = std::iter::once(program.to_owned()).chain(c.args.iter().cloned());
+            P::try_parse_from(line).err().map(|e| format!("{}: {program} {}: {}", c.place, c.args.join(" "), e.kind()))
+        })
+        .collect();
+    (commands.len(), refused)
+}
+
 /// The `program` commands of one Markdown text, with their 1-based line numbers.
 fn commands_in(text: &str, program: &str) -> Vec<(usize, Vec<String>)> {
     let (mut commands, mut in_sh) = (Vec::new(), false);

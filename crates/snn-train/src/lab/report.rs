@@ -220,6 +220,17 @@ pub fn best_epoch(metrics: &Path) -> Result<BestEpoch> {
     Ok(BestEpoch { epoch: values[epoch_column] as usize, validation_rmse, spike_rates })
 }
 
+/// The unit of a target channel, from its name's suffix.
+fn unit_of(target: &str) -> &'static str {
+    if target.ends_with("_dps") {
+        "°/s"
+    } else if target.ends_with("_us") {
+        "µs"
+    } else {
+        "°"
+    }
+}
+
 /// A run's training curves as a PNG at `out`, from its `metrics.csv`: the training and
 /// validation loss, the validation RMSE of each target (over all validation data), and the
 /// spike rate of each hidden layer, by epoch (a fine-tune's epochs after the first phase's).
@@ -236,15 +247,9 @@ pub fn training_curves(metrics: &Path, out: &Path) -> Result<()> {
     let mut panels = vec![Panel { title: "Loss".into(), y_label: "loss".into(), series: losses }];
     for (c, name) in header.iter().enumerate() {
         if let Some(target) = name.strip_prefix("val_rmse_").filter(|t| !t.contains('@')) {
-            let unit = if target.ends_with("_dps") {
-                "°/s"
-            } else if target.ends_with("_us") {
-                "µs"
-            } else {
-                "°"
-            };
             let title = format!("Validation RMSE, {target}");
-            panels.push(Panel { title, y_label: unit.into(), series: vec![series(target, points(c, 1.0), false)] });
+            let y_label = unit_of(target).into();
+            panels.push(Panel { title, y_label, series: vec![series(target, points(c, 1.0), false)] });
         }
     }
     let spikes: Vec<Series> = header
@@ -287,15 +292,8 @@ pub fn sparsity_tradeoff(runs: &[PathBuf], out: &Path) -> Result<String> {
             let panel = match panels.iter_mut().find(|p| p.title == title) {
                 Some(panel) => panel,
                 None => {
-                    let unit = if target.ends_with("_dps") {
-                        "°/s"
-                    } else if target.ends_with("_us") {
-                        "µs"
-                    } else {
-                        "°"
-                    };
                     let series = Series { label: target.clone(), points: Vec::new(), dashed: false, markers: true };
-                    panels.push(Panel { title, y_label: format!("RMSE ({unit})"), series: vec![series] });
+                    panels.push(Panel { title, y_label: format!("RMSE ({})", unit_of(&target)), series: vec![series] });
                     panels.last_mut().expect("just pushed")
                 }
             };
