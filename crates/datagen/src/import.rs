@@ -17,7 +17,7 @@ use snn_infer::stack::StackConfig;
 use crate::cpg_fit::{CpgFit, fit_cpg};
 use crate::error::{Error, Result};
 use crate::log::{Column, FlightLog, csv_error};
-use crate::mapping::{CpgKind, Experiment, Mapping, PidChannel, PidGains, RecordedFormat, ResolvedSignal};
+use crate::mapping::{CpgKind, Experiment, Layout, Mapping, PidChannel, PidGains, ResolvedSignal};
 use crate::units::Unit;
 use crate::unwrap::{UnwrapReport, unwrap_gyro};
 use crate::validation::{Inputs, Recorded, Validation, is_checked, validate};
@@ -109,17 +109,20 @@ pub fn import_with(
     stack: &StackConfig,
     options: ImportOptions,
 ) -> Result<(FlightLog, ImportReport)> {
-    let RecordedFormat::PairedTimestamps = mapping.format;
+    let layout = mapping.layout(mapping_path)?;
     let bytes = std::fs::read(recorded).map_err(|e| Error::io(recorded, e))?;
     if bytes.iter().all(u8::is_ascii_whitespace) {
-        return Err(Error::file(recorded, "empty file: expected a CSV header of NAME_x,NAME_y column pairs"));
+        return Err(Error::file(
+            recorded,
+            format!("empty file: expected a CSV header of {}", layout.expected_header()),
+        ));
     }
     let mut wanted: Vec<&str> = mapping.signals.values().map(|s| s.column.as_str()).collect();
     for experiment in &mapping.experiments {
         wanted.extend(experiment.signals.values().map(|s| s.column.as_str()));
         wanted.push(&experiment.when_nonzero);
     }
-    let recorded_signals = read_paired(recorded, &bytes, mapping.skip_rows, &wanted)?;
+    let recorded_signals = read_recorded(recorded, &bytes, layout, mapping.skip_rows, &wanted)?;
 
     let candidates: Vec<Option<&Experiment>> = match options.experiment {
         Some(name) => vec![Some(mapping.experiment(mapping_path, name)?)],
@@ -276,7 +279,7 @@ fn import_as(
                 return Err(Error::line(
                     recorded,
                     sample.line,
-                    Some(&format!("{timeline_signal}_x")),
+                    Some(&recorded_signals.layout.columns(timeline_signal).0),
                     format!("timestamp goes backwards ({} after {})", sample.timestamp, previous.timestamp),
                 ));
             }
@@ -381,9 +384,16 @@ fn validation_sources(
     Ok(sources)
 }
 
-/// Reads the wanted signals of a paired-timestamp CSV. Empty cells mean "not sent in this
-/// row"; anything else must be a finite number.
-fn read_paired(path: &Path, bytes: &[u8], skip_rows: usize, wanted: &[&str]) -> Result<RecordedSignals> {
+/// Reads the wanted signals of a recorded CSV in `layout`. A row where a signal's cells are
+/// empty did not send it (for a single-timestamp log: its value cell); anything else must
+/// be a finite number.
+fn read_recorded(
+    path: &Path,
+    bytes: &[u8],
+    layout: Layout,
+    skip_rows: usize,
+    wanted: &[&str],
+) -> Result<RecordedSignals> {
     let mut reader = csv::ReaderBuilder::new().has_headers(true).flexible(false).from_reader(bytes);
     let header = reader.headers().map_err(|e| csv_error(path, e))?.clone();
     let index_of = |name: &str| header.iter().position(|h| h.trim() == name);
@@ -393,7 +403,8 @@ fn read_paired(path: &Path, bytes: &[u8], skip_rows: usize, wanted: &[&str]) -> 
         if columns.iter().any(|(n, _, _)| *n == name) {
             continue;
         }
-        if let (Some(xi), Some(yi)) = (index_of(&format!("{name}_x")), index_of(&format!("{name}_y"))) {
+        let (timestamp, value) = layout.columns(name);
+        if let (Some(xi), Some(yi)) = (index_of(&timestamp), index_of(&value)) {
             columns.push((name, xi, yi));
         }
     }
@@ -414,7 +425,7 @@ fn read_paired(path: &Path, bytes: &[u8], skip_rows: usize, wanted: &[&str]) -> 
         let line = record.position().map_or(0, |p| p.line());
         for (name, xi, yi) in &columns {
             let (x, y) = (record[*xi].trim(), record[*yi].trim());
-            if x.is_empty() && y.is_empty() {
+            if y.is_empty() && (x.is_empty() || matches!(layout, Layout::Single { .. })) {
                 continue;
             }
             let parse = |cell: &str, index: usize| -> Result<f64> {
@@ -438,11 +449,12 @@ fn read_paired(path: &Path, bytes: &[u8], skip_rows: usize, wanted: &[&str]) -> 
         }
     }
     let header = header.iter().map(str::to_owned).collect();
-    Ok(RecordedSignals { header, signals, data_rows: data_row.saturating_sub(skip_rows) })
+    Ok(RecordedSignals { layout, header, signals, data_rows: data_row.saturating_sub(skip_rows) })
 }
 
 /// The signals read from a recorded log.
 struct RecordedSignals {
+    layout: Layout,
     header: Vec<String>,
     signals: HashMap<String, Vec<Sample>>,
     /// Rows after the skipped start-up rows.
@@ -455,8 +467,8 @@ impl RecordedSignals {
         if let Some(samples) = self.signals.get(name) {
             return Ok(samples);
         }
-        let missing =
-            [format!("{name}_x"), format!("{name}_y")].into_iter().find(|c| !self.header.iter().any(|h| h.trim() == c));
+        let (timestamp, value) = self.layout.columns(name);
+        let missing = [timestamp, value].into_iter().find(|c| !self.header.iter().any(|h| h.trim() == c));
         Err(Error::line(
             path,
             1,

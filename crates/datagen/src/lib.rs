@@ -6,6 +6,7 @@
 pub mod atomic;
 pub mod augment;
 pub mod calibration;
+pub mod cli;
 pub mod config;
 pub mod cpg_fit;
 pub mod dataset;

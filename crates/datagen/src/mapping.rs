@@ -34,6 +34,9 @@ pub struct Mapping {
     pub skip_rows: usize,
     /// Unit of the recorded timestamps.
     pub timestamp_unit: Unit,
+    /// The timestamp column of a [`RecordedFormat::SingleTimestamp`] log (required there,
+    /// refused for paired logs).
+    pub timestamp_column: Option<String>,
     /// The logger's gyro wrap, when it has one.
     pub gyro_wrap: Option<GyroWrap>,
     /// Signals every log of this kind has.
@@ -123,6 +126,36 @@ pub enum RecordedFormat {
     /// Each signal is a pair `NAME_x` (timestamp) and `NAME_y` (value); signals of one
     /// packet share timestamps, packets of one row need not.
     PairedTimestamps,
+    /// One timestamp column (`timestamp_column`) for every signal of a row, each signal a
+    /// column `NAME`.
+    SingleTimestamp,
+}
+
+/// Where a signal's timestamps and values are in a recorded log's header.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Layout {
+    /// `NAME_x` and `NAME_y`.
+    Paired,
+    /// The one timestamp column, and `NAME`.
+    Single { timestamp_column: String },
+}
+
+impl Layout {
+    /// The header names of `signal`'s timestamp and value cells.
+    pub fn columns(&self, signal: &str) -> (String, String) {
+        match self {
+            Layout::Paired => (format!("{signal}_x"), format!("{signal}_y")),
+            Layout::Single { timestamp_column } => (timestamp_column.clone(), signal.to_owned()),
+        }
+    }
+
+    /// What a header of this layout holds, for messages.
+    pub fn expected_header(&self) -> String {
+        match self {
+            Layout::Paired => "NAME_x,NAME_y column pairs".to_owned(),
+            Layout::Single { timestamp_column } => format!("a `{timestamp_column}` column and a column per signal"),
+        }
+    }
 }
 
 /// The logger stores gyro rates in a type that wraps.
@@ -202,6 +235,7 @@ impl Mapping {
     /// Reads and checks a mapping file.
     pub fn load(path: &Path) -> Result<Mapping> {
         let mapping: Mapping = crate::config::load(path, &[])?;
+        mapping.layout(path)?;
         mapping.resolve(path, None)?;
         mapping.check_gains(path)?;
         let expected = mapping.expected_rmse;
@@ -216,6 +250,26 @@ impl Mapping {
             }
         }
         Ok(mapping)
+    }
+
+    /// The recorded layout: the format with its timestamp column, checked.
+    pub fn layout(&self, path: &Path) -> Result<Layout> {
+        match (self.format, &self.timestamp_column) {
+            (RecordedFormat::PairedTimestamps, None) => Ok(Layout::Paired),
+            (RecordedFormat::SingleTimestamp, Some(column)) if !column.trim().is_empty() => {
+                Ok(Layout::Single { timestamp_column: column.trim().to_owned() })
+            }
+            (RecordedFormat::PairedTimestamps, Some(_)) => Err(Error::key(
+                path,
+                "timestamp_column",
+                "only format = \"single_timestamp\" has a timestamp column (paired logs stamp each signal)",
+            )),
+            (RecordedFormat::SingleTimestamp, _) => Err(Error::key(
+                path,
+                "timestamp_column",
+                "format = \"single_timestamp\" needs the name of the log's timestamp column",
+            )),
+        }
     }
 
     /// Gains and the file-name pattern: finite, ≥ 0, and a PID to apply them to.

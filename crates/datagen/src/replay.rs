@@ -221,7 +221,10 @@ pub(crate) fn replay_stages(log: &FlightLog, stack: &StackConfig) -> FlightLog {
         stages.set(Column::RollRls, roll);
     }
 
-    let pitch_inputs = log.get(Column::RefPitch).zip(log.get(Column::PitchRls));
+    // The pitch PID is fed the logged RLS mean, else (a logger that does not record it) the
+    // RLS replayed from the logged attitude above.
+    let pitch_mean = log.get(Column::PitchRls).or(stages.get(Column::PitchRls)).map(<[f32]>::to_vec);
+    let pitch_inputs = log.get(Column::RefPitch).zip(pitch_mean.as_deref());
     let yaw_inputs = log.get(Column::RefYaw).zip(log.get(Column::Yaw));
     if pitch_inputs.is_some() || yaw_inputs.is_some() {
         let mut pid = stack.offset_pid();

@@ -111,35 +111,90 @@ pub fn refused_commands<P: clap::Parser>(workspace: &Path, program: &str) -> (us
     (commands.len(), refused)
 }
 
-/// The `program` commands of one Markdown text, with their 1-based line numbers.
-fn commands_in(text: &str, program: &str) -> Vec<(usize, Vec<String>)> {
-    let (mut commands, mut in_sh) = (Vec::new(), false);
+/// A step of a Markdown page, in the page's order: what a reader following it writes and runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PageStep {
+    /// A ```` ```toml ```` block whose first line is `# PATH`: the file to write (comment and all).
+    File { line: usize, path: PathBuf, text: String },
+    /// A command line of a ```` ```sh ```` block (continued lines joined; comments left out),
+    /// and its words as the shell splits them (`None`: unbalanced quotes).
+    Command { line: usize, text: String, words: Option<Vec<String>> },
+}
+
+/// The steps of one Markdown text ([`PageStep`]), with their 1-based line numbers.
+pub fn page_steps(text: &str) -> Vec<PageStep> {
+    #[derive(PartialEq)]
+    enum Block {
+        Prose,
+        Sh,
+        Toml,
+        Other,
+    }
+    let (mut steps, mut block) = (Vec::new(), Block::Prose);
     let mut pending: Option<(usize, String)> = None;
+    let mut file: Option<(usize, PathBuf, String)> = None;
     for (index, line) in text.lines().enumerate() {
         let trimmed = line.trim();
         if trimmed.starts_with("```") {
-            in_sh = !in_sh && trimmed == "```sh";
+            if block == Block::Prose {
+                block = match trimmed {
+                    "```sh" => Block::Sh,
+                    "```toml" => Block::Toml,
+                    _ => Block::Other,
+                };
+            } else {
+                if let Some((line, path, text)) = file.take() {
+                    steps.push(PageStep::File { line, path, text });
+                }
+                block = Block::Prose;
+            }
             continue;
         }
-        if !in_sh || (pending.is_none() && trimmed.starts_with('#')) {
-            continue;
-        }
-        let (first, mut joined) = pending.take().unwrap_or((index + 1, String::new()));
-        joined.push_str(trimmed.trim_end_matches('\\'));
-        joined.push(' ');
-        if trimmed.ends_with('\\') {
-            pending = Some((first, joined));
-            continue;
-        }
-        if let Some(args) = shlex::split(&joined).and_then(|words| arguments(&words, program)) {
-            commands.push((first, args));
+        match block {
+            Block::Toml => match &mut file {
+                Some((_, _, text)) => {
+                    text.push_str(line);
+                    text.push('\n');
+                }
+                None => match trimmed.strip_prefix("# ").filter(|p| !p.contains(' ') && p.ends_with(".toml")) {
+                    Some(path) => file = Some((index + 1, PathBuf::from(path), format!("{line}\n"))),
+                    // A block that does not name its file is an example to read, not a step.
+                    None => block = Block::Other,
+                },
+            },
+            Block::Sh if pending.is_some() || !(trimmed.is_empty() || trimmed.starts_with('#')) => {
+                let (first, mut joined) = pending.take().unwrap_or((index + 1, String::new()));
+                joined.push_str(trimmed.trim_end_matches('\\'));
+                joined.push(' ');
+                if trimmed.ends_with('\\') {
+                    pending = Some((first, joined));
+                    continue;
+                }
+                let text = joined.trim_end().to_owned();
+                steps.push(PageStep::Command { line: first, words: shlex::split(&text), text });
+            }
+            _ => {}
         }
     }
-    commands
+    steps
 }
 
-/// The arguments of `program` in a split command line, if it runs `program`.
-fn arguments(words: &[String], program: &str) -> Option<Vec<String>> {
+/// The `program` commands of one Markdown text, with their 1-based line numbers.
+fn commands_in(text: &str, program: &str) -> Vec<(usize, Vec<String>)> {
+    page_steps(text)
+        .into_iter()
+        .filter_map(|step| match step {
+            PageStep::Command { line, words: Some(words), .. } => {
+                program_arguments(&words, program).map(|args| (line, args))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// The arguments of `program` in a split command line, if it runs `program` (as `program`,
+/// through a folder, or through `cargo run --release -p program --`).
+pub fn program_arguments(words: &[String], program: &str) -> Option<Vec<String>> {
     let start = if words.len() > 5 && words[..2] == ["cargo", "run"] {
         let package = words.iter().position(|w| w == "-p")? + 1;
         let separator = words.iter().position(|w| w == "--")?;
@@ -183,6 +238,43 @@ mod tests {
             ]
         );
         assert_eq!(commands_in(text, "snn-train"), vec![(8, args(&["pipeline"]))]);
+    }
+
+    #[test]
+    fn a_page_is_its_named_files_and_its_commands_in_order() {
+        let text = "# Title\n\
+                    ```toml\n\
+                    # configs/my-robot.toml\n\
+                    format = \"x\"\n\
+                    ```\n\
+                    ```toml\n\
+                    key = 1\n\
+                    ```\n\
+                    ```sh\n\
+                    # a comment\n\
+                    cp a b\n\
+                    \n\
+                    datagen import \\\n  'a b.csv'\n\
+                    echo 'open\n\
+                    ```\n";
+        let words = |w: &[&str]| Some(w.iter().map(|w| (*w).to_owned()).collect::<Vec<_>>());
+        assert_eq!(
+            page_steps(text),
+            vec![
+                PageStep::File {
+                    line: 3,
+                    path: PathBuf::from("configs/my-robot.toml"),
+                    text: "# configs/my-robot.toml\nformat = \"x\"\n".to_owned()
+                },
+                PageStep::Command { line: 11, text: "cp a b".to_owned(), words: words(&["cp", "a", "b"]) },
+                PageStep::Command {
+                    line: 13,
+                    text: "datagen import  'a b.csv'".to_owned(),
+                    words: words(&["datagen", "import", "a b.csv"])
+                },
+                PageStep::Command { line: 15, text: "echo 'open".to_owned(), words: None },
+            ]
+        );
     }
 
     #[test]

@@ -349,15 +349,21 @@ fn pid_checks(
     let offsets: Vec<(&str, &[f32])> = std::iter::once((recorded_offset, log.get(offset).expect("mapped")))
         .chain(inputs.alternatives(offset).map(|r| (r.column.as_str(), r.values.as_slice())))
         .collect();
-    let computed_from = |values: &[f32]| -> Vec<f32> {
+    // The PID's stage runs when its measured input is in the log (or, for the pitch RLS,
+    // replayed from the logged attitude).
+    let computed_from = |values: &[f32]| -> Option<Vec<f32>> {
         let mut fed = log.clone();
         fed.set(reference, values.to_vec());
-        replay_stages(&fed, stack).remove(offset).expect("the PID stage ran")
+        replay_stages(&fed, stack).remove(offset)
     };
     let pid = channel.name();
-    let against_offset = |r: usize| format!("{pid} fed {} and the logged {}", references[r].0, measured.name());
+    let source = if inputs.recorded(measured).is_some() { "logged" } else { "replayed" };
+    let against_offset = |r: usize| format!("{pid} fed {} and the {source} {}", references[r].0, measured.name());
     let against_reference = |o: usize| format!("{pid}'s offset from it vs {}", offsets[o].0);
-    let Some(mapped) = agree(&computed_from(references[0].1), offsets[0].1, rows) else {
+    let Some(computed) = computed_from(references[0].1) else {
+        return not_checked(format!("the {pid} needs its input {} mapped", measured.name()));
+    };
+    let Some(mapped) = agree(&computed, offsets[0].1, rows) else {
         return not_checked("no rows to compare".to_owned());
     };
     if mapped.rmse <= expected {
@@ -368,7 +374,7 @@ fn pid_checks(
     }
     let mut pairs: Vec<(usize, usize, Agreement)> = Vec::new();
     for (r, (_, values)) in references.iter().enumerate() {
-        let computed = computed_from(values);
+        let computed = computed_from(values).expect("the stage ran for the mapped reference");
         for (o, (_, logged)) in offsets.iter().enumerate() {
             pairs.extend(agree(&computed, logged, rows).map(|a| (r, o, a)));
         }

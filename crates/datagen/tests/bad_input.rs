@@ -159,6 +159,16 @@ fn recorded_log_and_mapping_errors() {
         ("offset_deg = 1.0", "offset_deg = 0.0", "key `expected_rmse.offset_deg`: must be finite and > 0"),
         ("_{kd}_trial", "_trial", "key `file_name`: expected one `{kd}` field"),
         (
+            "format = \"paired_timestamps\"",
+            "format = \"paired_timestamps\"\ntimestamp_column = \"t\"",
+            "key `timestamp_column`: only format = \"single_timestamp\" has a timestamp column",
+        ),
+        (
+            "format = \"paired_timestamps\"",
+            "format = \"single_timestamp\"",
+            "key `timestamp_column`: format = \"single_timestamp\" needs the name",
+        ),
+        (
             "name = \"yaw_offset\"\n",
             "name = \"yaw_offset\"\ngains = { kp = -1, ki = 0, kd = 0 }\n",
             "key `experiments.yaw_offset.gains.kp`: must be finite and ≥ 0",

@@ -93,24 +93,35 @@ pub fn fly(stack: &StackConfig, tracking: Tracking) -> Flight {
     Flight { gyro, acc, fc_euler, control }
 }
 
+/// The AirPulse logger's packets: IMU, attitude, control.
+pub const PACKETS: [&[&str]; 3] = [&["wx", "wy", "wz", "ax", "ay", "az"], &["roll_6", "pitch_6", "yaw_6"], &CONTROL];
+
+/// The logger's timestamp of sample `k`, ms.
+pub fn stamp(k: usize) -> f64 {
+    1_758_000_000_000.0_f64 + 10.0 * k as f64 + 0.3125
+}
+
+/// The values of sample `k`'s three [`PACKETS`] as the logger stores them: FC-frame rates
+/// in its int16/100 wrap and everything rounded to 0.01.
+pub fn packets(stack: &StackConfig, flight: &Flight, k: usize) -> [Vec<f32>; 3] {
+    let fc_gyro = stack.mounting.fc_from_body(flight.gyro[k]).map(|v| logger_storage_dps(round2(v)));
+    let fc_acc = stack.mounting.fc_from_body(flight.acc[k]).map(round2);
+    [[fc_gyro, fc_acc].concat(), flight.fc_euler[k].map(round2).to_vec(), flight.control[k].map(round2).to_vec()]
+}
+
 /// Writes the flight in the AirPulse layout: IMU, attitude and control packets, the
 /// attitude packet of each sample one CSV row late, one start-up row, the [`DROPPED`] IMU
 /// samples lost.
 pub fn write_recorded(stack: &StackConfig, flight: &Flight) -> String {
-    let groups: [&[&str]; 3] = [&["wx", "wy", "wz", "ax", "ay", "az"], &["roll_6", "pitch_6", "yaw_6"], &CONTROL];
+    let groups = PACKETS;
     let mut csv = String::new();
     let header: Vec<String> =
         groups.iter().flat_map(|g| g.iter()).flat_map(|n| [format!("{n}_x"), format!("{n}_y")]).collect();
     csv.push_str(&header.join(","));
     csv.push('\n');
-    let stamp = |k: usize| 1_758_000_000_000.0_f64 + 10.0 * k as f64 + 0.3125;
-    let imu_row = |k: usize| -> Vec<f32> {
-        let fc_gyro = stack.mounting.fc_from_body(flight.gyro[k]).map(|v| logger_storage_dps(round2(v)));
-        let fc_acc = stack.mounting.fc_from_body(flight.acc[k]).map(round2);
-        [fc_gyro, fc_acc].concat()
-    };
-    let attitude_row = |k: usize| flight.fc_euler[k].map(round2).to_vec();
-    let control_row = |k: usize| flight.control[k].map(round2).to_vec();
+    let imu_row = |k: usize| packets(stack, flight, k)[0].clone();
+    let attitude_row = |k: usize| packets(stack, flight, k)[1].clone();
+    let control_row = |k: usize| packets(stack, flight, k)[2].clone();
     // Start-up row: garbage that must be skipped.
     let startup: Vec<String> = header.iter().map(|_| "7".to_owned()).collect();
     csv.push_str(&startup.join(","));
