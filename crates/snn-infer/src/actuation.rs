@@ -24,7 +24,33 @@ pub struct Actuation {
     pub pulses: Pulses,
 }
 
-/// CPG and servos.
+/// CPG and servos: turns each step's [`Command`] into an [`Actuation`] (see the module
+/// docs for the rules).
+///
+/// ```rust
+/// use snn_infer::actuation::Actuator;
+/// use snn_infer::cpg::{CpgConfig, Offsets};
+/// use snn_infer::flight::Command;
+/// use snn_infer::pwm::{ServoConfig, ServoPair};
+///
+/// let left = ServoConfig {
+///     center_us: 1500.0,
+///     us_per_deg: 10.0,
+///     trim_deg: 0.0,
+///     stroke_step_deg: 0.0,
+///     min_us: 1000.0,
+///     max_us: 2000.0,
+/// };
+/// // The right servo is mirrored.
+/// let servos = ServoPair { left, right: ServoConfig { us_per_deg: -10.0, ..left } };
+/// // Phase 0: sin φ = 0, so the strokes are the offsets alone.
+/// let cpg = CpgConfig { amplitude_deg: 60.0, frequency_hz: 3.25, initial_phase_rad: 0.0 }.init(0.01);
+/// let mut actuator = Actuator::new(cpg, servos);
+/// let out = actuator.actuate(&Command::Offsets(Offsets { pitch_deg: 5.0, yaw_deg: 0.0 }));
+/// // 1500 + 10·5 on the left, 1500 − 10·5 on the mirrored right.
+/// assert_eq!((out.pulses.left_us, out.pulses.right_us), (1550.0, 1450.0));
+/// assert_eq!(out.cpg_phase_rad, 0.0);
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Actuator {
     cpg: Cpg,
@@ -32,6 +58,8 @@ pub struct Actuator {
 }
 
 impl Actuator {
+    /// An actuator driving `servos` with the rhythm of `cpg` (phase and amplitude as `cpg`
+    /// holds them now).
     pub fn new(cpg: Cpg, servos: ServoPair) -> Self {
         Actuator { cpg, servos }
     }
@@ -76,6 +104,7 @@ impl Actuator {
         &mut self.cpg
     }
 
+    /// The servo calibration the pulses are computed with.
     pub fn servos(&self) -> &ServoPair {
         &self.servos
     }

@@ -82,7 +82,9 @@ pub const MAX_FRAC_BITS: u32 = 30;
 /// Fixed-point weights by source, borrowed from the artifact.
 #[derive(Debug, Clone, Copy)]
 pub enum Weights<'a> {
+    /// 16-bit weights.
     I16(&'a [i16]),
+    /// 8-bit weights.
     I8(&'a [i8]),
 }
 
@@ -93,6 +95,7 @@ impl Default for Weights<'_> {
 }
 
 impl Weights<'_> {
+    /// Number of weights.
     pub fn len(&self) -> usize {
         match self {
             Weights::I16(w) => w.len(),
@@ -100,6 +103,7 @@ impl Weights<'_> {
         }
     }
 
+    /// Whether it holds no weight.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -117,7 +121,10 @@ impl Weights<'_> {
 /// into the state unit of the layer it feeds ([`crate::fixed`] says which way).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct FixedMatrix<'a> {
+    /// The weights, row by source (`[sources][targets]`).
     pub by_source: Weights<'a>,
+    /// Right shift of the summed products (the first layer's input) or left shift of each
+    /// spike-driven weight, bits.
     pub shift: u32,
 }
 
@@ -133,6 +140,7 @@ pub struct FixedLayer<'a> {
     pub recurrent: Option<FixedMatrix<'a>>,
     /// Q31: `α·2³¹`, `β·2³¹`, rounded, in `0..=i32::MAX`.
     pub current_leak: &'a [i32],
+    /// The voltage leak `β·2³¹` per neuron, Q31 (as the current leak).
     pub voltage_leak: &'a [i32],
     /// In the layer's state unit.
     pub threshold: &'a [i32],
@@ -158,7 +166,9 @@ pub enum ArtifactError {
     Truncated,
     /// Not 4-byte aligned in memory (embed it with [`Aligned`]).
     Misaligned,
+    /// Does not start with [`MAGIC`]: not an artifact.
     BadMagic,
+    /// A format version other than [`VERSION`] (the one it holds): re-export it.
     UnsupportedVersion(u32),
     /// The checksum does not match: corrupted.
     Corrupted,
@@ -176,7 +186,9 @@ pub enum ArtifactError {
     Wiring(&'static str),
     /// The network's size differs from what the runtime was built for.
     SizeMismatch {
+        /// Hidden neurons (or units) the runtime's storage holds.
         expected: usize,
+        /// Hidden neurons (or units) the network has.
         found: usize,
     },
 }
@@ -230,7 +242,10 @@ pub fn checksum(bytes: &[u8]) -> u32 {
 /// One hidden layer, borrowed from the artifact.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Layer<'a> {
+    /// Neurons (or ReLU units) in the layer.
     pub neurons: usize,
+    /// Sources of its input projection: the network's inputs for the first layer, else the
+    /// neurons of the layer below.
     pub fan_in: usize,
     /// `[fan_in][neurons]`.
     pub input_by_source: &'a [f32],
@@ -238,7 +253,9 @@ pub struct Layer<'a> {
     pub recurrent_by_source: Option<&'a [f32]>,
     /// Spiking layers only (empty for ReLU).
     pub current_leak: &'a [f32],
+    /// Voltage leak β per neuron (after its sigmoid); spiking layers only.
     pub voltage_leak: &'a [f32],
+    /// Firing threshold θ per neuron (after its relu); spiking layers only.
     pub threshold: &'a [f32],
     /// Fixed-point networks only.
     pub fixed: FixedLayer<'a>,
@@ -247,12 +264,15 @@ pub struct Layer<'a> {
 /// One network, borrowed from the artifact.
 #[derive(Debug, Clone, Copy)]
 pub struct Network<'a> {
+    /// Neuron kind and number format: which runtime runs it.
     pub kind: NeuronKind,
     input_channels: [Channel; MAX_IO],
     input_count: usize,
     output_channels: [Channel; MAX_IO],
     output_count: usize,
+    /// `c_x` per input: the network reads `x·c_x` of each physical input.
     pub input_scale: &'a [f32],
+    /// `c_y` per output: the physical output is the network's `y / c_y`.
     pub output_scale: &'a [f32],
     layers: [Layer<'a>; MAX_LAYERS],
     layer_count: usize,
@@ -268,10 +288,12 @@ impl<'a> Network<'a> {
         &self.layers[..self.layer_count]
     }
 
+    /// Number of inputs it reads.
     pub fn inputs(&self) -> usize {
         self.input_count
     }
 
+    /// Number of outputs it writes.
     pub fn outputs(&self) -> usize {
         self.output_count
     }
@@ -568,6 +590,7 @@ fn parse_network(words: &[u32], offset: usize) -> Result<(Network<'_>, usize), A
 #[cfg(feature = "alloc")]
 #[derive(Debug, Clone, PartialEq)]
 pub struct LayerSpec {
+    /// Neurons (or ReLU units) in the layer.
     pub neurons: usize,
     /// `[fan_in][neurons]`.
     pub input_by_source: alloc::vec::Vec<f32>,
@@ -575,7 +598,9 @@ pub struct LayerSpec {
     pub recurrent_by_source: Option<alloc::vec::Vec<f32>>,
     /// Spiking layers: after the sigmoid / relu. Empty for ReLU layers.
     pub current_leak: alloc::vec::Vec<f32>,
+    /// Voltage leak β per neuron (spiking layers; empty for ReLU).
     pub voltage_leak: alloc::vec::Vec<f32>,
+    /// Firing threshold θ per neuron (spiking layers; empty for ReLU).
     pub threshold: alloc::vec::Vec<f32>,
 }
 
@@ -583,11 +608,17 @@ pub struct LayerSpec {
 #[cfg(feature = "alloc")]
 #[derive(Debug, Clone, PartialEq)]
 pub struct NetworkSpec {
+    /// [`NeuronKind::Spiking`] or [`NeuronKind::Relu`] (fixed point: [`FixedNetworkSpec`]).
     pub kind: NeuronKind,
+    /// What it reads, in input order.
     pub input_channels: alloc::vec::Vec<Channel>,
+    /// What it writes, in output order.
     pub output_channels: alloc::vec::Vec<Channel>,
+    /// `c_x` per input.
     pub input_scale: alloc::vec::Vec<f32>,
+    /// `c_y` per output.
     pub output_scale: alloc::vec::Vec<f32>,
+    /// The hidden layers, first to last.
     pub layers: alloc::vec::Vec<LayerSpec>,
     /// `[last neurons][outputs]`.
     pub readout_by_source: alloc::vec::Vec<f32>,
@@ -624,12 +655,15 @@ impl From<&Network<'_>> for NetworkSpec {
 #[cfg(feature = "alloc")]
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum WeightsSpec {
+    /// 16-bit weights.
     I16(alloc::vec::Vec<i16>),
+    /// 8-bit weights.
     I8(alloc::vec::Vec<i8>),
 }
 
 #[cfg(feature = "alloc")]
 impl WeightsSpec {
+    /// The weight width, bits (16 or 8).
     pub fn bits(&self) -> u32 {
         match self {
             WeightsSpec::I16(_) => 16,
@@ -662,7 +696,9 @@ impl From<Weights<'_>> for WeightsSpec {
 #[cfg(feature = "alloc")]
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FixedMatrixSpec {
+    /// The weights, row by source.
     pub by_source: WeightsSpec,
+    /// The matrix's shift, bits (as [`FixedMatrix::shift`]).
     pub shift: u32,
 }
 
@@ -677,12 +713,19 @@ impl From<&FixedMatrix<'_>> for FixedMatrixSpec {
 #[cfg(feature = "alloc")]
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FixedLayerSpec {
+    /// Neurons in the layer.
     pub neurons: usize,
+    /// Fraction bits `F` of the layer's state unit `2^-F`.
     pub state_frac_bits: i32,
+    /// Input weights, `[fan_in][neurons]`.
     pub input: FixedMatrixSpec,
+    /// Recurrent weights, `[neurons][neurons]`, when recurrent.
     pub recurrent: Option<FixedMatrixSpec>,
+    /// Current leak `α·2³¹` per neuron, Q31.
     pub current_leak: alloc::vec::Vec<i32>,
+    /// Voltage leak `β·2³¹` per neuron, Q31.
     pub voltage_leak: alloc::vec::Vec<i32>,
+    /// Firing threshold per neuron, in the state unit.
     pub threshold: alloc::vec::Vec<i32>,
 }
 
@@ -690,13 +733,21 @@ pub struct FixedLayerSpec {
 #[cfg(feature = "alloc")]
 #[derive(Debug, Clone, PartialEq)]
 pub struct FixedNetworkSpec {
+    /// What it reads, in input order.
     pub input_channels: alloc::vec::Vec<Channel>,
+    /// What it writes, in output order.
     pub output_channels: alloc::vec::Vec<Channel>,
+    /// `c_x` per input.
     pub input_scale: alloc::vec::Vec<f32>,
+    /// `c_y` per output.
     pub output_scale: alloc::vec::Vec<f32>,
+    /// Fraction bits `G` of a quantised input: `x_q = round(x·c_x·2^G)`.
     pub input_frac_bits: u32,
+    /// Fraction bits `R` of the readout: a scaled output is `y_q · 2^-R`.
     pub readout_frac_bits: u32,
+    /// The hidden layers, first to last.
     pub layers: alloc::vec::Vec<FixedLayerSpec>,
+    /// Readout weights, `[last neurons][outputs]`.
     pub readout: FixedMatrixSpec,
 }
 
@@ -804,6 +855,70 @@ impl SectionSpec for FixedNetworkSpec {
 
 /// Writes an artifact of the onboard configuration and one or two networks (estimator
 /// first); [`Artifact::parse`] reads it.
+///
+/// A one-unit ReLU estimator written, read back (through [`ArtifactBuf`], which aligns the
+/// bytes as firmware's `include_bytes!` in [`Aligned`] would) and run:
+///
+/// ```rust
+/// use snn_infer::artifact::{build, ArtifactBuf, LayerSpec, NetworkSpec, NeuronKind, MAX_IO};
+/// use snn_infer::channel::Channel;
+/// use snn_infer::cpg::CpgConfig;
+/// use snn_infer::failsafe::FailsafeConfig;
+/// use snn_infer::gyro_bias::GyroBiasConfig;
+/// use snn_infer::mounting::Mounting;
+/// use snn_infer::onboard::OnboardConfig;
+/// use snn_infer::pwm::{ServoConfig, ServoPair};
+/// use snn_infer::runtime::{AnnArrays, DenseAnn, NetworkRuntime};
+///
+/// let servo = ServoConfig {
+///     center_us: 1500.0,
+///     us_per_deg: 10.0,
+///     trim_deg: 0.0,
+///     stroke_step_deg: 1.0,
+///     min_us: 1000.0,
+///     max_us: 2000.0,
+/// };
+/// let onboard = OnboardConfig {
+///     sample_rate_hz: 100.0,
+///     mounting: Mounting::IDENTITY,
+///     gyro_bias: GyroBiasConfig { startup_samples: 100, max_rate_dps: 5.0 },
+///     cpg: CpgConfig { amplitude_deg: 60.0, frequency_hz: 3.25, initial_phase_rad: 0.0 },
+///     servos: ServoPair { left: servo, right: ServoConfig { us_per_deg: -10.0, ..servo } },
+///     failsafe: FailsafeConfig::default(),
+/// };
+/// // roll = 0.5 · relu(2 · (1 · gyro_x)) / 1.
+/// let estimator = NetworkSpec {
+///     kind: NeuronKind::Relu,
+///     input_channels: vec![Channel::GyroX],
+///     output_channels: vec![Channel::Roll],
+///     input_scale: vec![1.0],
+///     output_scale: vec![1.0],
+///     layers: vec![LayerSpec {
+///         neurons: 1,
+///         input_by_source: vec![2.0],
+///         recurrent_by_source: None,
+///         current_leak: vec![],
+///         voltage_leak: vec![],
+///         threshold: vec![],
+///     }],
+///     readout_by_source: vec![0.5],
+/// };
+/// let buffer = ArtifactBuf::new(&build(&onboard, &[estimator]));
+/// let artifact = buffer.parse().unwrap();
+/// assert_eq!(*artifact.onboard(), onboard);
+/// assert!(artifact.controller().is_none());
+/// let network = artifact.estimator().unwrap();
+/// assert_eq!(network.input_channels(), &[Channel::GyroX]);
+///
+/// let mut runtime = DenseAnn::new(network, AnnArrays::<1>::new()).unwrap();
+/// let (mut input, mut output) = ([0.0; MAX_IO], [0.0; MAX_IO]);
+/// input[0] = 3.0;
+/// runtime.step(&input, &mut output);
+/// assert_eq!(output[0], 3.0);
+/// input[0] = -3.0; // below the ReLU's knee
+/// runtime.step(&input, &mut output);
+/// assert_eq!(output[0], 0.0);
+/// ```
 #[cfg(feature = "alloc")]
 pub fn build<S: SectionSpec>(onboard: &OnboardConfig, networks: &[S]) -> alloc::vec::Vec<u8> {
     use alloc::vec::Vec;
@@ -848,10 +963,12 @@ impl ArtifactBuf {
         ArtifactBuf { words, len: bytes.len() }
     }
 
+    /// The artifact's bytes, 4-byte aligned.
     pub fn bytes(&self) -> &[u8] {
         &bytemuck::cast_slice::<u32, u8>(&self.words)[..self.len]
     }
 
+    /// [`Artifact::parse`] of the bytes.
     pub fn parse(&self) -> Result<Artifact<'_>, ArtifactError> {
         Artifact::parse(self.bytes())
     }

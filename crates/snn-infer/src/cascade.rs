@@ -35,12 +35,15 @@ pub enum Source {
     Acc(usize),
     /// The heading rate the IMU implies ([`crate::heading`]), deg/s.
     HeadingRate,
-    /// The estimator's roll, pitch or integrated yaw, deg.
+    /// The estimator's roll, deg.
     Roll,
+    /// The estimator's pitch, deg.
     Pitch,
+    /// The estimator's yaw, deg (a network estimator integrates it from its yaw rate).
     Yaw,
-    /// The references; a channel without one holds its current attitude (no error to correct).
+    /// The pitch reference, deg; without one, the current pitch (no error to correct).
     RefPitch,
+    /// The yaw reference, deg; without one, the current yaw (no error to correct).
     RefYaw,
     /// `wrap(reference yaw − yaw)`.
     YawError,
@@ -228,9 +231,19 @@ impl<R: NetworkRuntime> Estimator for NetworkEstimator<R> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommandKind {
     /// CPG offsets: the outputs of the pitch and the yaw offset (either may be absent).
-    Offsets { pitch: Option<usize>, yaw: Option<usize> },
+    Offsets {
+        /// Output index of the pitch offset, if it commands one.
+        pitch: Option<usize>,
+        /// Output index of the yaw offset, if it commands one.
+        yaw: Option<usize>,
+    },
     /// Both pulse widths: their outputs.
-    Pulses { left: usize, right: usize },
+    Pulses {
+        /// Output index of the left pulse width.
+        left: usize,
+        /// Output index of the right pulse width.
+        right: usize,
+    },
 }
 
 /// A controller network: references, estimates and IMU channels in; offsets or pulses out.
@@ -308,14 +321,18 @@ pub struct Decision {
 /// One cascade step's results.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CascadeOutput {
+    /// The estimate and command of this step.
     pub decision: Decision,
+    /// What the wings were given (CPG phase, strokes, pulses).
     pub actuation: Actuation,
 }
 
 /// Input guard → estimator → controller → actuator.
 #[derive(Debug, Clone)]
 pub struct Cascade<E, C> {
+    /// The attitude estimator (a network, or the baseline's Madgwick).
     pub estimator: E,
+    /// The controller (a network, or the baseline's PIDs).
     pub controller: C,
     actuator: Actuator,
     guard: InputGuard,

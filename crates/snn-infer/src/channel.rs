@@ -10,23 +10,39 @@ pub const ACC_LSB_G: f32 = 1.0 / 2048.0;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum Channel {
+    /// Gyro rate about body x (roll axis), deg/s.
     GyroX = 1,
+    /// Gyro rate about body y (pitch axis), deg/s.
     GyroY = 2,
+    /// Gyro rate about body z (yaw axis), deg/s.
     GyroZ = 3,
+    /// Specific force along body x, g.
     AccX = 4,
+    /// Specific force along body y, g.
     AccY = 5,
+    /// Specific force along body z, g.
     AccZ = 6,
+    /// Roll angle (body label), deg.
     Roll = 7,
+    /// Pitch angle (body label), deg.
     Pitch = 8,
+    /// Yaw angle (body label), deg.
     Yaw = 9,
+    /// The per-step yaw rate: backward difference of the yaw over one step, wrapped, deg/s.
     YawRate = 10,
+    /// Pitch reference, deg.
     RefPitch = 11,
+    /// Yaw reference, deg.
     RefYaw = 12,
     /// `wrap(reference yaw − yaw)`.
     YawError = 13,
+    /// Symmetric CPG offset (pitch control), deg.
     OffsetPitch = 14,
+    /// Differential CPG offset (yaw control), deg.
     OffsetYaw = 15,
+    /// Left servo pulse width, µs.
     PwmLeft = 16,
+    /// Right servo pulse width, µs.
     PwmRight = 17,
     /// The yaw rate without the wingbeat's oscillation (yaw change over the last wingbeat).
     YawRateSlow = 18,

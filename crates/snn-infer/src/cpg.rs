@@ -44,11 +44,31 @@ pub struct Offsets {
 /// Commanded stroke angles of the two wings, degrees.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Strokes {
+    /// Left wing stroke angle, deg.
     pub left_deg: f32,
+    /// Right wing stroke angle, deg.
     pub right_deg: f32,
 }
 
-/// Oscillator state.
+/// Oscillator state: amplitude (deg), phase (rad) and the phase advance per control step
+/// (rad). Built by [`CpgConfig::init`].
+///
+/// ```rust
+/// use core::f32::consts::PI;
+/// use snn_infer::cpg::{CpgConfig, Offsets};
+///
+/// // 2.5 Hz at 100 Hz: a quarter wingbeat is 10 steps.
+/// let mut cpg = CpgConfig { amplitude_deg: 60.0, frequency_hz: 2.5, initial_phase_rad: 0.0 }.init(0.01);
+/// let offsets = Offsets { pitch_deg: 4.0, yaw_deg: 1.0 };
+/// // At φ = 0 the strokes are the offsets: left = pitch + yaw, right = pitch − yaw.
+/// let s = cpg.step(offsets).unwrap();
+/// assert_eq!((s.left_deg, s.right_deg), (5.0, 3.0));
+/// cpg.advance(9);
+/// assert!((cpg.phase_rad() - PI / 2.0).abs() < 1e-5);
+/// // At φ = π/2 the oscillation is at its full amplitude: 60 + 5 and 60 + 3.
+/// let s = cpg.strokes(offsets).unwrap();
+/// assert!((s.left_deg - 65.0).abs() < 1e-3 && (s.right_deg - 63.0).abs() < 1e-3);
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Cpg {
     amplitude_deg: f32,

@@ -103,7 +103,9 @@ pub struct Health {
 pub enum Admitted {
     /// Inputs to fly on.
     Fly {
+        /// The sample to fly on: this step's, or the last good one while held.
         imu: ImuSample,
+        /// The admitted references (a rejected one replaced by that channel's last good one).
         references: References,
         /// The sample was rejected and the last good one stands in.
         held_sample: bool,
@@ -129,6 +131,31 @@ pub struct InputGuard {
 
 impl InputGuard {
     /// Checks one step's inputs.
+    ///
+    /// ```rust
+    /// use snn_infer::failsafe::{Admitted, FailsafeConfig};
+    /// use snn_infer::flight::{ImuSample, References};
+    ///
+    /// // 0.02 s at 100 Hz: a bad sample may be stood in for twice.
+    /// let config = FailsafeConfig { imu_hold_limit_s: 0.02, ..FailsafeConfig::default() };
+    /// let mut guard = config.init(0.01);
+    /// let good = ImuSample { gyro_dps: [1.0, 0.0, 0.0], acc_g: [0.0, 0.0, 1.0] };
+    /// let bad = ImuSample { gyro_dps: [f32::NAN, 0.0, 0.0], ..good };
+    /// let refs = References { pitch_deg: Some(-20.0), yaw_deg: None };
+    /// assert!(matches!(guard.admit(&good, &refs), Admitted::Fly { held_sample: false, .. }));
+    /// for _ in 0..2 {
+    ///     match guard.admit(&bad, &refs) {
+    ///         Admitted::Fly { imu, held_sample: true, .. } => assert_eq!(imu, good),
+    ///         other => panic!("{other:?}"),
+    ///     }
+    /// }
+    /// // The third bad sample in a row parks the wings ...
+    /// assert_eq!(guard.admit(&bad, &refs), Admitted::Failsafe);
+    /// assert!(guard.health().in_failsafe);
+    /// // ... and the first good one leaves the failsafe, asking for a reset.
+    /// assert!(matches!(guard.admit(&good, &refs), Admitted::Fly { recovered: true, .. }));
+    /// assert_eq!((guard.health().rejected_samples, guard.health().failsafe_entries), (3, 1));
+    /// ```
     pub fn admit(&mut self, imu: &ImuSample, references: &References) -> Admitted {
         let references = self.admit_references(references);
         if self.config.imu_is_good(imu) {

@@ -55,12 +55,30 @@ impl Weight for i8 {
 }
 
 /// `round(x / 2^shift)`, half up (`x` itself for shift 0).
+///
+/// ```rust
+/// use snn_infer::fixed::shift_round;
+///
+/// assert_eq!(shift_round(160, 4), 10); // 160 / 16 exactly
+/// assert_eq!(shift_round(5, 1), 3); // 2.5 rounds half up
+/// assert_eq!(shift_round(-5, 1), -2); // −2.5 rounds half up, too
+/// assert_eq!(shift_round(7, 0), 7);
+/// ```
 #[inline(always)]
 pub fn shift_round(x: i32, shift: u32) -> i32 {
     if shift == 0 { x } else { x.wrapping_add(1 << (shift - 1)) >> shift }
 }
 
 /// `round(x·q / 2³¹)`, half up: a Q31 leak.
+///
+/// ```rust
+/// use snn_infer::fixed::leak;
+///
+/// let half = 1 << 30; // 0.5 in Q31
+/// assert_eq!(leak(16, half), 8);
+/// assert_eq!(leak(5, half), 3); // 2.5 rounds half up
+/// assert_eq!(leak(-5, half), -2);
+/// ```
 #[inline(always)]
 pub fn leak(x: i32, q31: i32) -> i32 {
     ((i64::from(x) * i64::from(q31) + (1 << 30)) >> 31) as i32
@@ -68,6 +86,16 @@ pub fn leak(x: i32, q31: i32) -> i32 {
 
 /// `x_q` of a scaled input `x·c_x`: `round(x·c_x·2^frac_bits)` (half away from zero),
 /// saturated to ±[`INPUT_LIMIT`]; NaN gives 0.
+///
+/// ```rust
+/// use snn_infer::fixed::{quantize_input, INPUT_LIMIT};
+///
+/// // 0.6 with 4 fractional bits: round(9.6) = 10, in units of 2⁻⁴.
+/// assert_eq!(quantize_input(0.6, 4), 10);
+/// assert_eq!(quantize_input(-0.6, 4), -10);
+/// assert_eq!(quantize_input(1e9, 4), INPUT_LIMIT);
+/// assert_eq!(quantize_input(f32::NAN, 4), 0);
+/// ```
 #[inline(always)]
 pub fn quantize_input(scaled: f32, frac_bits: u32) -> i32 {
     // Exact scaling by a power of two, then a correctly rounded `round` (adding ½ before

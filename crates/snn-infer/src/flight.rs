@@ -10,13 +10,16 @@ use crate::pwm::Pulses;
 /// One 100 Hz IMU sample in body axes, bias-corrected.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ImuSample {
+    /// Angular rate about body x, y, z, deg/s.
     pub gyro_dps: [f32; 3],
+    /// Specific force along body x, y, z, g.
     pub acc_g: [f32; 3],
 }
 
 /// An attitude estimate `[roll, pitch, yaw]` in body labels, degrees.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Estimate {
+    /// Roll, pitch, yaw, deg.
     pub attitude_deg: [f32; 3],
 }
 
@@ -24,7 +27,9 @@ pub struct Estimate {
 /// as in the logs where only one channel was flown.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct References {
+    /// Pitch reference, deg; `None` leaves pitch uncontrolled.
     pub pitch_deg: Option<f32>,
+    /// Yaw reference, deg; `None` leaves yaw uncontrolled.
     pub yaw_deg: Option<f32>,
 }
 
@@ -52,6 +57,7 @@ impl Command {
 
 /// IMU sample → attitude estimate, once per control step.
 pub trait Estimator {
+    /// Takes in one sample and returns the attitude estimate after it.
     fn estimate(&mut self, imu: &ImuSample) -> Estimate;
     /// Forgets what the past samples built up (the cascade calls it when it leaves the
     /// failsafe: the state before the outage no longer describes the robot).
@@ -60,6 +66,8 @@ pub trait Estimator {
 
 /// Estimate, raw sample and references → wing command, once per control step.
 pub trait Controller {
+    /// The wing command for this step, from the current estimate, the sample it was made
+    /// from and the references.
     fn command(&mut self, estimate: &Estimate, imu: &ImuSample, references: &References) -> Command;
     /// Forgets its state (integrators, memory), as [`Estimator::reset`].
     fn reset(&mut self);

@@ -16,6 +16,7 @@ pub struct GyroBiasConfig {
 }
 
 impl GyroBiasConfig {
+    /// A calibration that has seen no sample yet.
     pub fn init(&self) -> GyroBias {
         GyroBias { config: *self, sum_dps: [0.0; 3], count: 0, bias_dps: None }
     }

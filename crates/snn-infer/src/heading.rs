@@ -24,7 +24,8 @@ pub const TIME_CONSTANT_S: f32 = 0.25;
 /// Largest pitch the kinematics use (°): the Euler rates are singular at ±90°.
 const MAX_TILT_DEG: f32 = 80.0;
 
-/// The filter.
+/// The filter: the low-passed accelerometer tilt plus the high-passed Euler-rate swing (see
+/// the module docs), and the heading rate of its last sample.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KinematicHeading {
     mounting: Mounting,
@@ -37,6 +38,8 @@ pub struct KinematicHeading {
 }
 
 impl KinematicHeading {
+    /// A filter for an IMU mounted as `mounting`, sampled every `sample_period_s`; it has no
+    /// attitude until its first sample.
     pub fn new(mounting: Mounting, sample_period_s: f32) -> Self {
         KinematicHeading { mounting, sample_period_s, acc_g: None, swing_rad: [0.0; 2], heading_rate_dps: 0.0 }
     }

@@ -15,6 +15,7 @@
 //! [`failsafe`]; [`profile`] measures its cost.
 #![no_std]
 #![forbid(unsafe_code)]
+#![warn(missing_docs)]
 
 #[cfg(feature = "alloc")]
 extern crate alloc;

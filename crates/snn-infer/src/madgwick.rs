@@ -35,7 +35,8 @@ pub enum SampleRejected {
     NonFinite,
 }
 
-/// The filter state.
+/// The filter state: the attitude quaternion, the gain β and the fixed integration step.
+/// Built by [`MadgwickConfig::init`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Madgwick {
     q: Quaternion,
@@ -61,6 +62,27 @@ impl Madgwick {
 
     /// One filter step. `gyro_rad_s` in rad/s, `acc` in any unit (it is normalised); an
     /// all-zero accelerometer reading skips the correction, as in the reference code.
+    ///
+    /// Returns [`SampleRejected::NonFinite`] (and leaves the attitude unchanged) for a NaN or
+    /// infinite component.
+    ///
+    /// At rest on a level surface (no rotation, gravity along +z) the filter pulls a tilted
+    /// start back to level (roll and pitch ≈ 0; the accelerometer does not see the yaw, which
+    /// this filter has no magnetometer to correct):
+    ///
+    /// ```rust
+    /// use snn_infer::madgwick::{quaternion_from_euler_deg, MadgwickConfig};
+    ///
+    /// let start = quaternion_from_euler_deg([10.0, -5.0, 0.0]);
+    /// let mut filter = MadgwickConfig { beta: 0.1 }.init(start, 0.01);
+    /// for _ in 0..500 {
+    ///     // 5 s at 100 Hz: gyro still (rad/s), accelerometer level (g).
+    ///     filter.update([0.0; 3], [0.0, 0.0, 1.0]).unwrap();
+    /// }
+    /// let [roll, pitch, _yaw] = filter.euler_deg();
+    /// assert!(roll.abs() < 0.05 && pitch.abs() < 0.05, "roll {roll}, pitch {pitch} (deg)");
+    /// assert!(filter.update([f32::NAN, 0.0, 0.0], [0.0, 0.0, 1.0]).is_err());
+    /// ```
     pub fn update(&mut self, gyro_rad_s: [f32; 3], acc: [f32; 3]) -> Result<(), SampleRejected> {
         if !gyro_rad_s.iter().chain(acc.iter()).all(|v| v.is_finite()) {
             return Err(SampleRejected::NonFinite);

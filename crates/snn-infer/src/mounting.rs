@@ -10,15 +10,20 @@
 /// One of the three axes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Axis {
+    /// The x axis (index 0).
     X = 0,
+    /// The y axis (index 1).
     Y = 1,
+    /// The z axis (index 2).
     Z = 2,
 }
 
 /// An axis with a sign, written `"+x"`, `"-y"`, … in configs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SignedAxis {
+    /// Which axis.
     pub axis: Axis,
+    /// Whether it points the opposite way (`"-"`).
     pub negated: bool,
 }
 

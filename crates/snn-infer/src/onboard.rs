@@ -29,7 +29,9 @@ pub const ONBOARD_WORDS: usize = 28;
 /// A configuration value out of range: the key, and what it must be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct InvalidConfig {
+    /// The config key of the bad value, dotted (`"servos.left.min_us"`).
     pub key: &'static str,
+    /// What the value must be (`"finite and > 0"`).
     pub expected: &'static str,
 }
 
@@ -51,9 +53,13 @@ pub struct OnboardConfig {
     pub sample_rate_hz: f32,
     /// Body axes in terms of the flight controller's (IMU's) axes.
     pub mounting: Mounting,
+    /// Start-up gyro-bias calibration.
     pub gyro_bias: GyroBiasConfig,
+    /// The wing oscillator.
     pub cpg: CpgConfig,
+    /// Servo calibration of both wings.
     pub servos: ServoPair,
+    /// Input limits and the IMU hold limit of the cascade.
     pub failsafe: FailsafeConfig,
 }
 

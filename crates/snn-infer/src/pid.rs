@@ -25,13 +25,17 @@ pub enum DerivativeForm {
 #[cfg_attr(feature = "serde", derive(serde::Deserialize, serde::Serialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct PidConfig {
+    /// Proportional gain, deg of offset per deg of error.
     pub kp: f32,
+    /// Integral gain, deg of offset per deg·s of integrated error.
     pub ki: f32,
+    /// Derivative gain, deg of offset per deg/s of error rate.
     pub kd: f32,
     /// Bound on the integral, deg·s.
     pub integral_limit: f32,
     /// Output saturation, degrees of CPG offset.
     pub output_limit_deg: f32,
+    /// What the derivative term differentiates (error or measurement).
     pub derivative: DerivativeForm,
     /// Wrap the error to `[-180°, 180°)` (yaw).
     pub wrap_error: bool,
@@ -44,7 +48,8 @@ impl PidConfig {
     }
 }
 
-/// Controller state.
+/// Controller state: one channel's PID, stepped once per control period by
+/// [`Pid::update`]. Built by [`PidConfig::init`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pid {
     config: PidConfig,
@@ -58,6 +63,31 @@ pub struct Pid {
 impl Pid {
     /// One step: returns the saturated command. A non-finite input changes no state and
     /// repeats the last command.
+    ///
+    /// `reference` and `measurement` in degrees; the command in degrees of CPG offset.
+    ///
+    /// ```rust
+    /// use snn_infer::pid::{DerivativeForm, PidConfig};
+    ///
+    /// let config = PidConfig {
+    ///     kp: 2.0,
+    ///     ki: 1.0,
+    ///     kd: 0.1,
+    ///     integral_limit: 10.0,
+    ///     output_limit_deg: 15.0,
+    ///     derivative: DerivativeForm::OnError,
+    ///     wrap_error: false,
+    /// };
+    /// let mut pid = config.init(0.01); // 100 Hz
+    /// // e = 5: I = 0.05 deg·s, no derivative on the first step; u = 2·5 + 1·0.05.
+    /// assert!((pid.update(5.0, 0.0) - 10.05).abs() < 1e-5);
+    /// // e = 4: I = 0.09, ė = (4 − 5)/0.01 = −100 deg/s; u = 8 + 0.09 − 10.
+    /// assert!((pid.update(5.0, 1.0) - (-1.91)).abs() < 1e-4);
+    /// // A large error saturates at the output limit.
+    /// assert_eq!(pid.update(100.0, 0.0), 15.0);
+    /// // A non-finite input repeats the last command.
+    /// assert_eq!(pid.update(f32::NAN, 0.0), 15.0);
+    /// ```
     pub fn update(&mut self, reference: f32, measurement: f32) -> f32 {
         let c = &self.config;
         if !(reference.is_finite() && measurement.is_finite()) {

@@ -24,6 +24,7 @@ pub fn worse_error(worst: f32, error: f32) -> f32 {
 
 /// A monotonic tick counter (cycles, instructions or nanoseconds).
 pub trait Clock {
+    /// The current tick count; only differences between two readings are used (wrapping).
     fn now(&mut self) -> u64;
 }
 
@@ -113,7 +114,9 @@ impl<'a> Flight<'a> {
 /// Mean spikes (or active ReLU units) per neuron and step, per hidden layer, in ‰.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Rates {
+    /// Per hidden layer, ‰ (entries past `layers` are 0).
     pub per_mille: [u32; MAX_LAYERS],
+    /// Hidden layers of the network: the entries of `per_mille` that count.
     pub layers: usize,
 }
 
@@ -154,8 +157,11 @@ impl Activity {
 /// One cascade flown over a flight.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CascadeProfile {
+    /// Mean [`Clock`] ticks of one whole cascade step.
     pub ticks_per_step: u64,
+    /// The estimator network's activity.
     pub estimator: Rates,
+    /// The controller network's activity.
     pub controller: Rates,
     /// Largest `|output − trained output| · output scale` over the flight and outputs.
     pub max_error_scaled: f32,
@@ -195,6 +201,7 @@ pub fn profile_cascade<E: NetworkRuntime, C: NetworkRuntime, K: Clock>(
 /// One network alone over a flight's inputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NetworkProfile {
+    /// Mean [`Clock`] ticks of one network step.
     pub ticks_per_step: u64,
     /// Over all its hidden neurons, ‰.
     pub rate_per_mille: u32,

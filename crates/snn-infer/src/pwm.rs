@@ -20,14 +20,35 @@ pub struct ServoConfig {
     pub trim_deg: f32,
     /// Stroke resolution, degrees; 0 means continuous.
     pub stroke_step_deg: f32,
-    /// Servo limits, µs.
+    /// Lower servo limit, µs.
     pub min_us: f32,
+    /// Upper servo limit, µs.
     pub max_us: f32,
 }
 
 impl ServoConfig {
     /// Pulse width for a commanded stroke; `None` (parked) gives the center. A non-finite
     /// stroke also parks the servo rather than driving it to a limit.
+    ///
+    /// ```rust
+    /// use snn_infer::pwm::ServoConfig;
+    ///
+    /// let servo = ServoConfig {
+    ///     center_us: 1400.0,
+    ///     us_per_deg: 11.0,
+    ///     trim_deg: 3.0,
+    ///     stroke_step_deg: 1.0,
+    ///     min_us: 500.0,
+    ///     max_us: 2500.0,
+    /// };
+    /// // 10.4 + 3 = 13.4 deg → 13 whole steps → 1400 + 11·13 µs.
+    /// assert_eq!(servo.pulse_us(Some(10.4)), 1543.0);
+    /// // Far past the limit: clamped.
+    /// assert_eq!(servo.pulse_us(Some(500.0)), 2500.0);
+    /// // Parked, or a non-finite stroke: the centre.
+    /// assert_eq!(servo.pulse_us(None), 1400.0);
+    /// assert_eq!(servo.pulse_us(Some(f32::NAN)), 1400.0);
+    /// ```
     pub fn pulse_us(&self, stroke_deg: Option<f32>) -> f32 {
         let Some(stroke_deg) = stroke_deg.filter(|s| s.is_finite()) else {
             return self.limit_pulse_us(self.center_us);
@@ -62,14 +83,18 @@ impl ServoConfig {
 #[cfg_attr(feature = "serde", derive(serde::Deserialize, serde::Serialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct ServoPair {
+    /// Left wing servo.
     pub left: ServoConfig,
+    /// Right wing servo (mirrored: negative `us_per_deg`).
     pub right: ServoConfig,
 }
 
 /// Pulse widths of both servos, µs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pulses {
+    /// Left servo pulse width, µs.
     pub left_us: f32,
+    /// Right servo pulse width, µs.
     pub right_us: f32,
 }
 

@@ -27,6 +27,7 @@ pub enum Regressor {
 pub struct RlsConfig {
     /// Forgetting factor λ in (0, 1]; memory ≈ 1 / (1 − λ) samples.
     pub forgetting: f32,
+    /// The regressor fitted: constant, or harmonics of the wingbeat phase.
     pub regressor: Regressor,
     /// Initial covariance `P₀ = p₀·I` (large: trust the first samples).
     pub initial_covariance: f32,
@@ -99,8 +100,11 @@ impl<const N: usize> Rls<N> {
 /// The slow-mean filter in one of its regressor forms.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum WingbeatMean {
+    /// [`Regressor::Constant`]: `[1]`.
     Constant(Rls<1>),
+    /// [`Regressor::Wingbeat`]: `[1, sin φ, cos φ]`.
     Wingbeat(Rls<3>),
+    /// [`Regressor::WingbeatTwoHarmonics`]: `[1, sin φ, cos φ, sin 2φ, cos 2φ]`.
     TwoHarmonics(Rls<5>),
 }
 

@@ -156,6 +156,7 @@ pub(crate) fn check_size(network: &Network<'_>, kind: NeuronKind, n: usize) -> R
 /// A number a spiking runtime keeps its neuron state in: `f32`, or `i32` for the
 /// fixed-point runtimes ([`crate::fixed`]).
 pub trait StateValue: Copy + core::fmt::Debug {
+    /// The initial current and voltage, and no spike.
     const ZERO: Self;
     /// A spike in the dense runtime's spike array (1.0, or the mask −1).
     const SPIKE: Self;
@@ -173,6 +174,7 @@ impl StateValue for i32 {
 
 /// Where a spiking runtime keeps the state of its hidden neurons.
 pub trait LifStorage {
+    /// The number the neuron state is kept in (`f32`, or `i32` in fixed point).
     type Value: StateValue;
     /// Hidden neurons it holds.
     fn neurons(&self) -> usize;
@@ -206,6 +208,7 @@ pub struct LifArrays<const N: usize, V = f32> {
 }
 
 impl<const N: usize, V: StateValue> LifArrays<N, V> {
+    /// All-zero state (no current, no voltage, no spike).
     pub const fn new() -> Self {
         LifArrays { current: [V::ZERO; N], voltage: [V::ZERO; N], spikes: [V::ZERO; N], active: [0; N] }
     }
@@ -245,6 +248,7 @@ pub struct LifVecs<V = f32> {
 
 #[cfg(feature = "alloc")]
 impl<V: StateValue> LifVecs<V> {
+    /// All-zero state for `neurons` hidden neurons (all layers together).
     pub fn new(neurons: usize) -> Self {
         use alloc::vec;
         LifVecs {
@@ -564,7 +568,10 @@ spiking_runtime!(
 pub trait AnnStorage {
     /// Hidden units it holds.
     fn units(&self) -> usize;
+    /// `(hidden, pre-activations)`, each `units()` long: the ReLU outputs of the last step,
+    /// and the scratch the next step sums into.
     fn parts(&mut self) -> (&mut [f32], &mut [f32]);
+    /// The hidden units' values (ReLU outputs) after the last step.
     fn hidden(&self) -> &[f32];
     /// Bytes of unit state it holds.
     fn state_bytes(&mut self) -> usize {
@@ -581,6 +588,7 @@ pub struct AnnArrays<const N: usize> {
 }
 
 impl<const N: usize> AnnArrays<N> {
+    /// All-zero state.
     pub const fn new() -> Self {
         AnnArrays { hidden: [0.0; N], pre: [0.0; N] }
     }
@@ -614,6 +622,7 @@ pub struct AnnVecs {
 
 #[cfg(feature = "alloc")]
 impl AnnVecs {
+    /// All-zero state for `units` hidden units (all layers together).
     pub fn new(units: usize) -> Self {
         AnnVecs { hidden: alloc::vec![0.0; units], pre: alloc::vec![0.0; units] }
     }

@@ -31,12 +31,17 @@ pub struct StackConfig {
     pub sample_rate_hz: f32,
     /// Body axes in terms of the flight controller's axes.
     pub mounting: Mounting,
+    /// The attitude filter's gain.
     pub madgwick: MadgwickConfig,
     /// Slow mean of pitch and roll; its wingbeat regressor runs at the CPG frequency.
     pub rls: RlsConfig,
+    /// Pitch controller: slow pitch mean → symmetric CPG offset.
     pub pitch_pid: PidConfig,
+    /// Yaw controller: yaw angle → differential CPG offset (wraps its error).
     pub yaw_pid: PidConfig,
+    /// The wing oscillator.
     pub cpg: CpgConfig,
+    /// Servo calibration of both wings.
     pub servos: ServoPair,
     /// Start-up gyro-bias calibration of the firmware.
     pub gyro_bias: GyroBiasConfig,
@@ -198,7 +203,9 @@ pub struct SlowAttitude {
 /// Output of [`SlowAttitude::update`], degrees.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SlowMeans {
+    /// Slow mean of the roll, deg.
     pub roll_deg: f32,
+    /// Slow mean of the pitch, deg.
     pub pitch_deg: f32,
 }
 
@@ -302,7 +309,9 @@ impl Controller for BaselineController {
 /// One IMU sample and the pilot's references, body axes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StackInput {
+    /// This step's bias-corrected IMU sample.
     pub imu: ImuSample,
+    /// This step's pitch and yaw references.
     pub references: References,
 }
 
@@ -313,11 +322,13 @@ pub struct StackOutput {
     pub attitude_deg: [f32; 3],
     /// Slow means of the previous step's attitude.
     pub slow: SlowMeans,
+    /// CPG offsets the PIDs commanded this step, deg.
     pub offsets: Offsets,
     /// CPG phase at which this step's strokes were computed.
     pub cpg_phase_rad: f32,
     /// `None` while the wings are parked.
     pub strokes: Option<Strokes>,
+    /// Servo pulse widths sent this step, µs.
     pub pulses: Pulses,
 }
 

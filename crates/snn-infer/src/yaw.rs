@@ -21,14 +21,20 @@ pub const MAX_YAW_RATE_CORRECTION_DPS: f32 = 50.0;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum YawRateHead {
     /// An output is the yaw rate ([`Channel::is_yaw_rate`]).
-    Direct { rate: usize },
+    Direct {
+        /// Index of the yaw-rate output.
+        rate: usize,
+    },
     /// The kinematic yaw head: the heading rate of the IMU's body rates at the estimator's own
     /// roll and pitch ([`heading_rate_at_dps`]) plus, where the network writes one, its
     /// correction ([`Channel::YawRateCorrection`]) clamped to ±[`MAX_YAW_RATE_CORRECTION_DPS`].
     /// A skip connection on the output: a gyro offset passes into the yaw as it does in
     /// Madgwick, and the network can add at most the bound of its own (nothing, without a
     /// correction output).
-    Kinematic { correction: Option<usize> },
+    Kinematic {
+        /// Index of the [`Channel::YawRateCorrection`] output, if the network writes one.
+        correction: Option<usize>,
+    },
 }
 
 impl YawRateHead {
@@ -63,7 +69,7 @@ impl YawRateHead {
     }
 }
 
-/// The integrator.
+/// The integrator: the yaw (deg, wrapped), the previous step's rate (deg/s) and the step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct YawIntegrator {
     yaw_deg: f32,
@@ -72,7 +78,7 @@ pub struct YawIntegrator {
 }
 
 impl YawIntegrator {
-    /// Starts at `yaw_deg`.
+    /// Starts at `yaw_deg`, integrating over a fixed step of `sample_period_s`.
     pub fn new(yaw_deg: f32, sample_period_s: f32) -> Self {
         YawIntegrator { yaw_deg: wrap_deg(yaw_deg), previous_rate_dps: None, sample_period_s }
     }
@@ -92,6 +98,7 @@ impl YawIntegrator {
         self.previous_rate_dps = None;
     }
 
+    /// The current yaw, deg, in `[-180, 180)`.
     pub fn yaw_deg(&self) -> f32 {
         self.yaw_deg
     }
