@@ -1,71 +1,17 @@
-//! The guide's walk-through, `docs/train-on-your-robot.md`, run as written: its named TOML
-//! blocks are written where they say, its shell lines run in order in a fresh folder holding
-//! a copy of `configs/`, on three logs of a robot that is not AirPulse — flights of the
-//! simulator (which flies the baseline stack) written in the page's one-timestamp layout,
-//! with its units and a flipped axis. Long runs get small `--set` overrides (below); nothing
-//! else of the page is changed. `datagen` runs in process (its CLI is in its library; this
-//! file holds one test, so it owns the process's current folder), `snn-train` as the binary.
+//! The guide's walk-through, `docs/train-on-your-robot.md`, run as written ([`docs::Reader`]):
+//! on three logs of a robot that is not AirPulse — flights of the simulator (which flies the
+//! baseline stack) written in the page's one-timestamp layout, with its units and a flipped
+//! axis.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+#[path = "common/docs.rs"]
+mod docs;
 
-use clap::Parser;
+use std::path::Path;
+
 use datagen::log::{Column, FlightLog};
-use datagen::testing::{PageStep, page_steps, program_arguments};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
-}
+use docs::{Reader, datagen};
 
 const GUIDE: &str = "docs/train-on-your-robot.md";
-
-/// Small settings for the page's long runs, by program and subcommand: the same steps on a
-/// few minutes of data, a few batches and short evaluation flights.
-fn speed_overrides(program: &str, args: &[String]) -> Vec<String> {
-    let sets = |pairs: &[&str]| pairs.iter().flat_map(|p| ["--set".to_owned(), (*p).to_owned()]).collect();
-    let training =
-        ["epochs=1", "max_batches_per_epoch=2", "batch_size=4", "data.window_steps=400", "data.stride_steps=400"];
-    match (program, args.first().map(String::as_str)) {
-        ("datagen", Some("generate")) => {
-            sets(&["flight_duration_s=30.0", "demonstration_minutes=1.0", "synthetic_minutes=1.5"])
-        }
-        ("datagen", Some("calibrate")) => vec!["--flights".to_owned(), "1".to_owned()],
-        ("snn-train", Some("--config")) => sets(&training),
-        ("snn-train", Some("pipeline")) => {
-            let training: Vec<String> = training.iter().map(|t| format!("{t:?}")).collect();
-            sets(&[
-                "datagen_overrides=[\"flight_duration_s=30.0\", \"demonstration_minutes=1.0\", \"synthetic_minutes=1.5\"]",
-                &format!("training_overrides=[{}]", training.join(", ")),
-                "real_training.warm_start.epochs=1",
-                "real_training.warm_start.fine_tune_epochs=1",
-                "evaluation.flights=1",
-                "evaluation.flight_s=15.0",
-                "evaluation.hover_s=5.0",
-                "evaluation.segment_s=5.0",
-                "evaluation.sweep_hz=[2.0, 4.0]",
-            ])
-        }
-        _ => Vec::new(),
-    }
-}
-
-/// Runs `datagen` in process with `args`; `Err` is its error line.
-fn datagen(args: &[String]) -> Result<(), String> {
-    let cli = datagen::cli::Cli::try_parse_from(std::iter::once("datagen".to_owned()).chain(args.iter().cloned()))
-        .map_err(|e| e.to_string())?;
-    datagen::cli::run(cli).map_err(|e| e.to_string())
-}
-
-/// Copies the files of `from` (not its folders) into `to`.
-fn copy_files(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let path = entry.unwrap().path();
-        if path.is_file() {
-            std::fs::copy(&path, to.join(path.file_name().unwrap())).unwrap();
-        }
-    }
-}
 
 /// The robot's logs: the simulator flies two pitch experiments and a yaw experiment with
 /// AirPulse's stack, and each flight is written as the page's logger writes it — one row per
@@ -134,56 +80,11 @@ fn write_robot_logs(sandbox: &Path) {
 
 #[test]
 fn the_train_on_your_robot_walk_through_runs_as_written() {
-    let sandbox = std::env::temp_dir().join(format!("snn-train-walkthrough-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&sandbox);
-    copy_files(&repo().join("configs"), &sandbox.join("configs"));
-    std::env::set_current_dir(&sandbox).unwrap();
+    let mut reader = Reader::new(std::env::temp_dir().join(format!("snn-train-walkthrough-{}", std::process::id())));
+    let sandbox = reader.sandbox.clone();
     write_robot_logs(&sandbox);
-
-    let page = std::fs::read_to_string(repo().join(GUIDE)).unwrap();
-    let steps = page_steps(&page);
-    let (mut files, mut commands) = (0, 0);
-    for step in steps {
-        match step {
-            PageStep::File { line, path, text } => {
-                assert!(path.starts_with("configs"), "{GUIDE}:{line}: a file outside configs/: {}", path.display());
-                std::fs::write(sandbox.join(&path), text).unwrap();
-                files += 1;
-            }
-            PageStep::Command { line, text, words } => {
-                let words = words.unwrap_or_else(|| panic!("{GUIDE}:{line}: the shell cannot split {text:?}"));
-                commands += 1;
-                if let Some(mut args) = program_arguments(&words, "datagen") {
-                    args.extend(speed_overrides("datagen", &args));
-                    if let Err(e) = datagen(&args) {
-                        panic!("{GUIDE}:{line}: datagen {}: {e}", args.join(" "));
-                    }
-                } else if let Some(mut args) = program_arguments(&words, "snn-train") {
-                    args.extend(speed_overrides("snn-train", &args));
-                    let output = Command::new(env!("CARGO_BIN_EXE_snn-train"))
-                        .args(&args)
-                        .current_dir(&sandbox)
-                        .output()
-                        .unwrap();
-                    assert!(
-                        output.status.success(),
-                        "{GUIDE}:{line}: snn-train {}: {}\n{}",
-                        args.join(" "),
-                        String::from_utf8_lossy(&output.stderr),
-                        String::from_utf8_lossy(&output.stdout)
-                    );
-                } else {
-                    let output = Command::new("sh").args(["-c", &text]).current_dir(&sandbox).output().unwrap();
-                    assert!(
-                        output.status.success(),
-                        "{GUIDE}:{line}: {text}: {}",
-                        String::from_utf8_lossy(&output.stderr)
-                    );
-                }
-            }
-        }
-    }
-    assert_eq!((files, commands), (5, 12), "the page's named files and commands");
+    let run = reader.run_page(GUIDE, &[]);
+    assert_eq!((run.files, run.ran.len()), (5, 12), "the page's named files and commands");
 
     // What the page says each step leaves behind.
     let imported = FlightLog::read(&sandbox.join("data/my-robot/flight1.csv")).unwrap();
@@ -195,6 +96,6 @@ fn the_train_on_your_robot_walk_through_runs_as_written() {
     assert_eq!((recorded.source.as_str(), recorded.onboard.as_str()), ("flight3.csv", "onboard/0004.csv"));
     assert!(sandbox.join("runs/my-robot/report/report.md").is_file());
     assert!(sandbox.join("artifacts/my-pitch-int16.snn").is_file());
-    std::env::set_current_dir(repo()).unwrap();
+    std::env::set_current_dir(docs::repo()).unwrap();
     std::fs::remove_dir_all(&sandbox).unwrap();
 }
