@@ -16,7 +16,7 @@ use snn_infer::stack::StackConfig;
 
 use crate::cpg_fit::{CpgFit, fit_cpg};
 use crate::error::{Error, Result};
-use crate::log::{Column, FlightLog, csv_error};
+use crate::log::{Column, FlightLog, MAX_GAP_STEPS, csv_error};
 use crate::mapping::{CpgKind, Experiment, Layout, Mapping, PidChannel, PidGains, ResolvedSignal};
 use crate::units::Unit;
 use crate::unwrap::{UnwrapReport, unwrap_gyro};
@@ -309,6 +309,19 @@ fn import_as(
     let mut gap_steps = vec![0.0_f32; time_s.len()];
     for k in 1..time_s.len() {
         let missing = ((time_s[k] - time_s[k - 1]) / sample_period_s).round() - 1.0;
+        if missing > f64::from(MAX_GAP_STEPS) {
+            let line = timeline.iter().find(|s| s.timestamp == timestamps[k]).map_or(0, |s| s.line);
+            return Err(Error::line(
+                recorded,
+                line,
+                Some(&recorded_signals.layout.columns(timeline_signal).0),
+                format!(
+                    "the timestamp jumps {:.1} s past the previous sample: more than {MAX_GAP_STEPS} samples \
+                     missing (a longer gap is another flight: split the log)",
+                    time_s[k] - time_s[k - 1]
+                ),
+            ));
+        }
         if missing >= 1.0 {
             gap_steps[k] = missing as f32;
             report.gaps += 1;

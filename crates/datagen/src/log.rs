@@ -87,6 +87,10 @@ impl Column {
     pub const ATTITUDE: [Column; 3] = [Column::Roll, Column::Pitch, Column::Yaw];
 }
 
+/// The most samples a gap may miss: an hour at 100 Hz. A longer pause is another flight, and
+/// the bound keeps every step count (`gap + 1`, sums of gaps) far from overflow.
+pub const MAX_GAP_STEPS: u32 = 360_000;
+
 /// A flight log in memory: time plus the columns it has.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FlightLog {
@@ -170,7 +174,8 @@ impl FlightLog {
         }
     }
 
-    /// Missing samples before each row (0 where the log has no gap column).
+    /// Missing samples before each row (0 where the log has no gap column); each at most
+    /// [`MAX_GAP_STEPS`] in a log that was read or imported.
     pub fn gap_steps(&self) -> Vec<u32> {
         match self.get(Column::GapSteps) {
             Some(gaps) => gaps.iter().map(|&g| g as u32).collect(),
@@ -273,12 +278,17 @@ impl FlightLog {
                     }
                     time_s.push(value);
                 } else {
-                    if header_columns[i] == Some(Column::GapSteps) && (value < 0.0 || value.fract() != 0.0) {
+                    if header_columns[i] == Some(Column::GapSteps)
+                        && !(value >= 0.0 && value.fract() == 0.0 && value <= f64::from(MAX_GAP_STEPS))
+                    {
                         return Err(Error::line(
                             path,
                             line,
                             Some(name),
-                            format!("expected a whole number ≥ 0, found {cell:?}"),
+                            format!(
+                                "expected a whole number of missing samples from 0 to {MAX_GAP_STEPS} (a longer gap is \
+                                 another flight), found {cell:?}"
+                            ),
                         ));
                     }
                     values[i].push(value as f32);

@@ -91,6 +91,22 @@ fn canonical_log_errors_name_file_line_and_column() {
     let ragged = write(&dir, "ragged.csv", GOOD_LOG.replace("0.01,0,1,2,3,0,0,1", "0.01,0,1,2,3,0,0").as_bytes());
     assert!(replay(&ragged).stderr.contains("ragged.csv:3: expected 8 fields like the header, found 7"));
 
+    // Gaps: whole, ≥ 0 and bounded (a gap of 1e12 samples would overflow the step counts).
+    for (gap, name) in
+        [("1e12", "gap-huge.csv"), ("360001", "gap-bound.csv"), ("-1", "gap-negative.csv"), ("1.5", "gap-half.csv")]
+    {
+        let bad_gap = write(&dir, name, GOOD_LOG.replace("0.02,0,1", &format!("0.02,{gap},1")).as_bytes());
+        let e = replay(&bad_gap).stderr;
+        assert!(
+            e.contains(&format!(
+                "{name}:4: column `gap_steps`: expected a whole number of missing samples from 0 to 360000"
+            )),
+            "{e}"
+        );
+    }
+    let longest = write(&dir, "gap-longest.csv", GOOD_LOG.replace("0.02,0,1", "3600.02,360000,1").as_bytes());
+    assert!(datagen::log::FlightLog::read(std::path::Path::new(&longest)).is_ok(), "the bound itself is a gap");
+
     let header_only = write(&dir, "header.csv", GOOD_LOG.lines().next().unwrap().as_bytes());
     assert!(replay(&header_only).stderr.contains("header.csv: no data rows"));
     std::fs::remove_dir_all(&dir).unwrap();
@@ -134,6 +150,14 @@ fn recorded_log_and_mapping_errors() {
 
     let inf = write(&dir, "inf.csv", good(&[(10.0, "-inf"), (20.0, "1")]).as_bytes());
     assert!(import(&inf, &mapping).stderr.contains("inf.csv:3: column `wx_y`: expected a finite number"));
+
+    // Timestamps in ms: a jump of 1e12 ms is more samples missing than any gap may hold.
+    let jump = write(&dir, "jump.csv", good(&[(10.0, "1"), (20.0, "1"), (1e12, "1")]).as_bytes());
+    let e = import(&jump, &mapping).stderr;
+    assert!(
+        e.contains("jump.csv:5: column `wy_x`: the timestamp jumps") && e.contains("more than 360000 samples missing"),
+        "{e}"
+    );
 
     let backwards = write(&dir, "backwards.csv", good(&[(10.0, "1"), (20.0, "1"), (5.0, "1")]).as_bytes());
     let e = import(&backwards, &mapping).stderr;

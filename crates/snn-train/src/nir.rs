@@ -170,8 +170,25 @@ impl Graph {
             let (input, recurrent) = (&layer.input_weight, layer.recurrent_weight.as_ref());
             let (a_i, a_v, theta) = layer.constants();
             let (a_i, a_v, theta) = (to_host(a_i), to_host(a_v), to_host(theta));
-            let tau = |a: &[f32]| a.iter().map(|&a| dt_s / (1.0 - f64::from(a))).collect::<Vec<_>>();
-            let (tau_syn_s, tau_mem_s) = (tau(&a_i), tau(&a_v));
+            // NIR's time constant τ = dt/(1 − a) is finite and longer than dt only for a leak in
+            // (0, 1); a sigmoid saturated to exactly 1 in f32 (no decay) has none, and the
+            // graph would not read back.
+            let tau = |a: &[f32], kind: &str| -> Result<Vec<f64>> {
+                a.iter()
+                    .enumerate()
+                    .map(|(j, &a)| match a > 0.0 && a < 1.0 {
+                        true => Ok(dt_s / (1.0 - f64::from(a))),
+                        false => Err(Error::file(
+                            &resolved.path,
+                            format!(
+                                "layer {index}, neuron {j}: its {kind} leak is {a}, which has no NIR time constant \
+                                 (τ = dt/(1 − a) needs 0 < a < 1)"
+                            ),
+                        )),
+                    })
+                    .collect()
+            };
+            let (tau_syn_s, tau_mem_s) = (tau(&a_i, "current")?, tau(&a_v, "voltage")?);
             let zeros = vec![0.0; theta.len()];
             let lif = CubaLif {
                 w_in: tau_syn_s.iter().map(|t| t / dt_s).collect(),

@@ -348,18 +348,23 @@ fn load_checkpoint(path: &Path, resolved: &Resolved, template: Network) -> Resul
     let mut offset = MAGIC.len();
     let mut blocks = Vec::with_capacity(3);
     for _ in 0..3 {
-        let length_bytes = bytes.get(offset..offset + 8).ok_or_else(|| corrupt("truncated"))?;
-        let length = u64::from_le_bytes(length_bytes.try_into().expect("8 bytes")) as usize;
+        let block = |offset: usize, length: usize| offset.checked_add(length).and_then(|end| bytes.get(offset..end));
+        let length_bytes = block(offset, 8).ok_or_else(|| corrupt("truncated"))?;
+        let length = usize::try_from(u64::from_le_bytes(length_bytes.try_into().expect("8 bytes")))
+            .map_err(|_| corrupt("a block longer than memory"))?;
         offset += 8;
-        blocks.push(bytes.get(offset..offset + length).ok_or_else(|| corrupt("truncated"))?.to_vec());
+        blocks.push(block(offset, length).ok_or_else(|| corrupt("truncated"))?.to_vec());
         offset += length;
     }
     let text = String::from_utf8(blocks[0].clone()).map_err(|_| corrupt("state is not text"))?;
     let state: RunState = toml::from_str(&text).map_err(|e| Error::file(path, format!("bad run state: {e}")))?;
     // Burn cannot load a record into a network of other shapes (it panics): say so first.
-    let trained = toml::from_str(&state.config).ok().and_then(|c| network_shape(&c));
+    let trained = toml::from_str(&state.config)
+        .ok()
+        .and_then(|c| network_shape(&c))
+        .ok_or_else(|| corrupt("its run state holds no readable network config"))?;
     let described = toml::Value::try_from(&resolved.config).ok().and_then(|c| network_shape(&c));
-    if let (Some(trained), Some(described)) = (trained, described)
+    if let Some(described) = described
         && trained != described
     {
         return Err(Error::file(
@@ -369,7 +374,10 @@ fn load_checkpoint(path: &Path, resolved: &Resolved, template: Network) -> Resul
     }
     let record = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(blocks[1].clone()))
         .map_err(|e| Error::file(path, format!("bad model record: {e:?}")))?;
-    let model = template.load_record(record);
+    // A record of the right shapes can still hold tensors Burn's loader panics on (a corrupt
+    // file): that panic is this file's error, not the program's.
+    let model = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| template.load_record(record)))
+        .map_err(|_| corrupt("its model record does not fit the network it describes"))?;
     let optim = optimizer(resolved)
         .from_bytes(burn::tensor::Bytes::from_bytes_vec(blocks[2].clone()))
         .map_err(|e| Error::file(path, format!("bad optimiser record: {e:?}")))?;

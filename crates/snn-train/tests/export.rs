@@ -492,11 +492,12 @@ fn a_pruned_export_is_exact_against_the_pruned_networks_and_refuses_to_empty_a_l
 // ---- NIR: export --nir, import-nir, and the reference clients ----
 
 /// The Python with `nir`, `norse` and `snntorch` (`scripts/nir-clients.sh` makes one), or
-/// `None`, said loudly, when `NIR_PYTHON` is not set.
-fn nir_python() -> Option<PathBuf> {
+/// `None` when `NIR_PYTHON` is not set — said past the test harness's capture, so that a
+/// skipped check shows even when `test` passes.
+fn nir_python(test: &str) -> Option<PathBuf> {
     let python = std::env::var_os("NIR_PYTHON").map(PathBuf::from);
     if python.is_none() {
-        eprintln!("WARNING: NIR_PYTHON is not set: the snnTorch and Norse checks are SKIPPED");
+        datagen::testing::skipped(test, "NIR_PYTHON is not set: the snnTorch and Norse checks did not run");
     }
     python
 }
@@ -603,7 +604,7 @@ fn nir_export_import_export_gives_the_same_artifact_bit_for_bit() {
 
 #[test]
 fn norse_runs_our_nir_export_as_snn_infer_does() {
-    let Some(python) = nir_python() else { return };
+    let Some(python) = nir_python("norse_runs_our_nir_export_as_snn_infer_does") else { return };
     let (_, _, report) = paper_size_export();
     for (graph, prefix) in report.nir.iter().zip(["est", "ctrl"]) {
         let stdout =
@@ -759,6 +760,20 @@ fn bad_nir_files_are_refused_in_one_line_naming_the_file_and_the_node() {
     assert_eq!(host(a_i), [0.8_f32; 4]);
     assert_eq!(host(a_v), [0.75_f32; 4]);
     assert_eq!(host(theta), [1.0_f32; 4]);
+    // A leak of exactly 1 (a sigmoid saturated in f32: no decay) has no finite NIR time
+    // constant: the export refuses it, naming the neuron, instead of writing τ = ∞.
+    let mut saturated = model.clone();
+    let HiddenLayer::Spiking(layer) = &mut saturated.layers[0] else { panic!("spiking") };
+    let mut logits = host(layer.voltage_leak.val());
+    logits[2] = 40.0;
+    let device = resolved.config.backend.device(false);
+    layer.voltage_leak = burn::module::Param::from_tensor(burn::tensor::Tensor::from_data(
+        burn::tensor::TensorData::new(logits, [4]),
+        &device,
+    ));
+    let error = snn_train::nir::Graph::of_network(&resolved, &saturated, 0.01).unwrap_err().to_string();
+    assert!(error.contains("layer 0, neuron 2: its voltage leak is 1, which has no NIR time constant"), "{error}");
+    assert!(snn_train::nir::Graph::of_network(&resolved, &model, 0.01).is_ok());
     // Gains other than 1 are folded into the incoming weights: w_in doubled doubles them.
     let gained_run = dir.join("gained-run");
     let gained_config = dir.join("gained.toml");
@@ -831,7 +846,7 @@ fn bad_nir_files_are_refused_in_one_line_naming_the_file_and_the_node() {
 
 #[test]
 fn a_network_written_by_snntorch_imports_exports_and_matches_snntorch() {
-    let Some(python) = nir_python() else { return };
+    let Some(python) = nir_python("a_network_written_by_snntorch_imports_exports_and_matches_snntorch") else { return };
     let dir = std::env::temp_dir().join(format!("snn-export-test-snntorch-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     run_python(&python, "snntorch_export.py", &[dir.as_os_str()]);

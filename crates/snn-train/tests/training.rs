@@ -461,3 +461,58 @@ fn the_spike_rate_regulariser_brings_the_rates_down() {
         assert!(*s < 0.7 * w, "layer {layer}: {s} with the regulariser against {w} without");
     }
 }
+
+#[test]
+fn corrupt_checkpoints_are_refused_naming_the_file_never_a_panic() {
+    let dir = scratch("corrupt-checkpoint");
+    let path = config(&dir, "epochs = 1\nmax_batches_per_epoch = 1");
+    let output = snn_train(&["--config", &path.to_string_lossy()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let (latest, _) = checkpoint_paths(&dir.join("run"));
+    let good = std::fs::read(&latest).unwrap();
+    let resolved = TrainConfig::load(&path, &[]).unwrap();
+    let device = resolved.config.backend.device(false);
+    // The blocks: magic (8 bytes), then (length u64 LE, bytes) × 3 — run state, model, optimiser.
+    let magic = 8;
+    let length_at = |block: usize| {
+        let mut offset = magic;
+        for _ in 0..block {
+            offset += 8 + u64::from_le_bytes(good[offset..offset + 8].try_into().unwrap()) as usize;
+        }
+        offset
+    };
+    let mut cases: Vec<(&str, Vec<u8>, &str)> = Vec::new();
+    let mut huge = good.clone();
+    huge[magic..magic + 8].copy_from_slice(&u64::MAX.to_le_bytes());
+    cases.push(("a length of u64::MAX", huge, "truncated"));
+    cases.push(("cut in the model", good[..length_at(1) + 20].to_vec(), "truncated"));
+    // The run state's config replaced by text that is no config: the shape guard cannot
+    // run, so Burn is not reached.
+    let state_text = std::str::from_utf8(&good[magic + 8..length_at(1)]).unwrap();
+    let mut state: toml::Table = toml::from_str(state_text).unwrap();
+    state.insert("config".to_owned(), toml::Value::String("not a config".to_owned()));
+    let state = toml::to_string(&state).unwrap();
+    let mut unreadable = good[..magic].to_vec();
+    unreadable.extend((state.len() as u64).to_le_bytes());
+    unreadable.extend(state.as_bytes());
+    unreadable.extend(&good[length_at(1)..]);
+    cases.push(("an unreadable network config", unreadable, "network config"));
+    // The model record's bytes scrambled: Burn's own decoder refuses them, or its loader
+    // would panic — either way a named error.
+    let mut scrambled = good.clone();
+    let model_at = length_at(1) + 8;
+    for byte in &mut scrambled[model_at + 16..model_at + 200] {
+        *byte = byte.wrapping_mul(31).wrapping_add(7);
+    }
+    cases.push(("a scrambled model record", scrambled, ""));
+    for (what, bytes, expected) in cases {
+        let broken = dir.join("broken.bin");
+        std::fs::write(&broken, bytes).unwrap();
+        let error = match load_weights(&broken, &resolved, &device) {
+            Ok(_) => panic!("{what}: loaded"),
+            Err(e) => e.to_string(),
+        };
+        assert!(error.contains("broken.bin") && error.contains(expected), "{what}: {error}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
