@@ -27,6 +27,7 @@ use snn_infer::flight::{Controller, Estimator};
 use snn_infer::stack::StackConfig;
 
 use crate::atomic::write_atomically;
+use crate::augment::AugmentConfig;
 use crate::error::{Error, Result};
 use crate::harness::{FlightRecord, FlightSetup, fly};
 use crate::imu::ImuConfig;
@@ -275,6 +276,22 @@ impl FlightEntry {
     }
 }
 
+/// What a real dataset was imported from (its manifest's `[recorded]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealSource {
+    /// Folder of the recorded logs, as given.
+    pub folder: PathBuf,
+    /// The import mapping, as given, and the SHA-256 of its bytes.
+    pub mapping: PathBuf,
+    pub mapping_sha256: String,
+    /// `(file name, SHA-256)` of every recorded log used.
+    pub logs: Vec<(String, String)>,
+    /// How the training flights were augmented (each variant's parameters are its flight's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augment: Option<AugmentConfig>,
+}
+
 /// `manifest.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -286,7 +303,7 @@ pub struct Manifest {
     pub config: Option<DatasetConfig>,
     /// The recorded logs a real dataset was imported from.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub recorded: Option<crate::real::RealSource>,
+    pub recorded: Option<RealSource>,
     /// The recorded logs a generated dataset's residuals were cut from.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub residuals: Vec<ResidualSource>,

@@ -12,6 +12,7 @@ pub mod cpg_fit;
 pub mod dataset;
 pub mod error;
 pub mod harness;
+pub mod hash;
 pub mod import;
 pub mod imu;
 pub mod log;

@@ -11,14 +11,13 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use snn_infer::stack::StackConfig;
 
 use crate::augment::AugmentConfig;
 use crate::calibration::flapping_rows;
-use crate::dataset::{FlightEntry, GENERATOR, GenerationSummary, Group, Manifest, RecordedFlight, Split};
+use crate::dataset::{FlightEntry, GENERATOR, GenerationSummary, Group, Manifest, RealSource, RecordedFlight, Split};
 use crate::error::{Error, Result};
+use crate::hash::sha256_hex;
 use crate::import::import;
 use crate::log::{Column, FlightLog};
 use crate::mapping::Mapping;
@@ -26,22 +25,6 @@ use crate::replay::{Start, replay_stack};
 
 /// Shortest flapping time a log must hold to be trained on, s.
 pub const MIN_FLAPPING_S: f32 = 2.0;
-
-/// What a real dataset was imported from (its manifest's `[recorded]`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RealSource {
-    /// Folder of the recorded logs, as given.
-    pub folder: PathBuf,
-    /// The import mapping, as given, and the SHA-256 of its bytes.
-    pub mapping: PathBuf,
-    pub mapping_sha256: String,
-    /// `(file name, SHA-256)` of every recorded log used.
-    pub logs: Vec<(String, String)>,
-    /// How the training flights were augmented (each variant's parameters are its flight's).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub augment: Option<AugmentConfig>,
-}
 
 /// Which logs go to validation and test (file names); the others train, with their
 /// augmented variants.
@@ -117,10 +100,6 @@ pub fn label(onboard: &FlightLog, stack: &StackConfig) -> FlightLog {
     labels
 }
 
-pub(crate) fn sha256(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
-}
-
 fn file_name(path: &Path) -> String {
     path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
 }
@@ -170,7 +149,7 @@ pub fn build(
             skipped.push(Unusable { log: path.clone(), reason });
             continue;
         }
-        hashes.push((name.clone(), sha256(&std::fs::read(path).map_err(|e| Error::io(path, e))?)));
+        hashes.push((name.clone(), sha256_hex(&std::fs::read(path).map_err(|e| Error::io(path, e))?)));
         let labels = label(&onboard, stack);
         let wingbeat_hz = crate::wingbeat::period_rows(&labels).map(|p| 1.0 / (p as f32 * dt));
         let frequency_hz = wingbeat_hz.unwrap_or(stack.cpg.frequency_hz);
@@ -250,7 +229,7 @@ pub fn build(
         recorded: Some(RealSource {
             folder: folder.to_path_buf(),
             mapping: mapping_path.to_path_buf(),
-            mapping_sha256: sha256(&mapping_bytes),
+            mapping_sha256: sha256_hex(&mapping_bytes),
             logs: hashes,
             augment: split.augment.clone(),
         }),

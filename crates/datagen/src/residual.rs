@@ -140,7 +140,7 @@ impl ResidualLibrary {
     pub fn add_recorded(&mut self, recorded: &Path, log: &FlightLog, segment_rows: usize) -> Result<usize> {
         let name = recorded.file_name().unwrap_or_default().to_string_lossy().into_owned();
         let bytes = std::fs::read(recorded).map_err(|e| Error::io(recorded, e))?;
-        Ok(self.add(&name, &crate::real::sha256(&bytes), log, segment_rows))
+        Ok(self.add(&name, &crate::hash::sha256_hex(&bytes), log, segment_rows))
     }
 
     pub fn is_empty(&self) -> bool {

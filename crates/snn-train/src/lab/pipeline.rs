@@ -243,7 +243,7 @@ pub fn hash(parts: &[&[u8]]) -> String {
         hasher.update((part.len() as u64).to_le_bytes());
         hasher.update(part);
     }
-    hasher.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    datagen::hash::hex(&hasher.finalize())
 }
 
 /// What a pipeline run reports while it works.
