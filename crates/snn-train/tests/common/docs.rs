@@ -99,8 +99,7 @@ impl Reader {
     /// The words of a command line after the shell's expansion, with the earlier lines'
     /// variables.
     fn expand(&self, place: &str, text: &str) -> Vec<String> {
-        let script = format!("{}\nset -- {text}\nprintf '%s\\0' \"$@\"", self.assignments.join("\n"));
-        let output = Command::new("sh").args(["-c", &script]).current_dir(&self.sandbox).output().unwrap();
+        let output = self.sh(&format!("set -- {text}\nprintf '%s\\0' \"$@\""));
         assert!(output.status.success(), "{place}: the shell cannot expand {text:?}");
         let words = String::from_utf8(output.stdout).unwrap();
         words.split_terminator('\0').map(str::to_owned).collect()
@@ -144,10 +143,15 @@ impl Reader {
         run
     }
 
+    /// `script` run by `sh` in the sandbox, after the earlier lines' variables.
+    fn sh(&self, script: &str) -> std::process::Output {
+        let script = format!("{}\n{script}", self.assignments.join("\n"));
+        Command::new("sh").args(["-c", &script]).current_dir(&self.sandbox).output().unwrap()
+    }
+
     /// A line that is not a plain command: run by the shell.
     fn shell(&self, place: &str, text: &str) {
-        let script = format!("{}\n{text}", self.assignments.join("\n"));
-        let output = Command::new("sh").args(["-c", &script]).current_dir(&self.sandbox).output().unwrap();
+        let output = self.sh(text);
         assert!(output.status.success(), "{place}: {text}: {}", String::from_utf8_lossy(&output.stderr));
     }
 
